@@ -1,0 +1,1 @@
+"""Lightning callbacks (EMA, rollout evaluation, zoo push), installed as ``dmzoo.callbacks``."""
