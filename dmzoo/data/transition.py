@@ -27,12 +27,17 @@ REWARD_NORMALIZATIONS = (None, "returns_range", "standard")
 
 
 class TransitionDataset(torch.utils.data.Dataset):
-    """Batches of ``obs, action, reward (B, 1), next_obs, terminal (B, 1) float``."""
+    """Batches of ``obs, action, reward (B, 1), next_obs, terminal (B, 1) float``.
+
+    ``reward_stats`` (``mean, std, min_return, max_return``) overrides the statistics computed on
+    ``episodes``; ``self.reward_stats`` holds the ones used.
+    """
 
     def __init__(self, data: EpisodeData, *, obs_key: str = "obs", action_key: str = "action",
                  reward_key: str = "reward", terminal_key: str = "terminal", next_obs_key: str = "next_obs",
                  reward_normalization: str | None = None, max_episode_steps: int = 1000, reward_scale: float = 1.0,
-                 reward_shift: float = 0.0, episodes: Sequence[int] | np.ndarray | None = None) -> None:
+                 reward_shift: float = 0.0, episodes: Sequence[int] | np.ndarray | None = None,
+                 reward_stats: dict[str, float] | None = None) -> None:
         if reward_normalization not in REWARD_NORMALIZATIONS:
             raise ValueError(f"reward_normalization must be one of {REWARD_NORMALIZATIONS}, got {reward_normalization!r}")
         for key in (obs_key, action_key, reward_key):
@@ -63,7 +68,8 @@ class TransitionDataset(torch.utils.data.Dataset):
             self.next_obs = self.obs
         self.terminal = terminal.astype(np.float32)
         rewards = np.asarray(data.arrays[reward_key], dtype=np.float64).reshape(-1)
-        self.reward_stats = _reward_statistics(rewards, data, episodes_sel)
+        # A validation split passes the training split's statistics so both use the same scale.
+        self.reward_stats = dict(reward_stats) if reward_stats else _reward_statistics(rewards, data, episodes_sel)
         if reward_normalization == "returns_range":
             span = self.reward_stats["max_return"] - self.reward_stats["min_return"]
             if span <= 0:

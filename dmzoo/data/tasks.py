@@ -1,0 +1,47 @@
+"""Dataset names -> store paths, so DataModules can be built by name as well as by path.
+
+Stores live in a dataset root: ``$DMZOO_DATA_DIR`` if set, else ``~/.cache/dmzoo/datasets``. A
+name resolves to ``<root>/<name>.zarr``; the D4RL-style names the task registry uses
+(``hopper-medium``, ``maze2d-umaze``, ``pusht``) are aliases of the generated datasets' names.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+DATA_DIR_ENV = "DMZOO_DATA_DIR"
+
+# D4RL / task-registry dataset names -> names of the stores the generators write.
+DATASET_ALIASES: dict[str, str] = {
+    "pusht": "pusht_keypoints",
+    "pusht-state": "pusht_state",
+    "pusht-image": "pusht_image",
+    **{f"maze2d-{m}": f"pointmaze_{m}" for m in ("umaze", "medium", "large")},
+    **{f"{env}-{kind}": f"{env}_{kind.replace('-', '_')}"
+       for env in ("hopper", "halfcheetah", "walker2d") for kind in ("medium", "expert", "medium-replay")},
+}
+
+
+def dataset_root() -> Path:
+    """The folder named datasets are read from and written to."""
+    env = os.environ.get(DATA_DIR_ENV)
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "dmzoo" / "datasets"
+
+
+def resolve_dataset(name_or_path: str | os.PathLike, root: str | os.PathLike | None = None) -> Path:
+    """Path of a store given as a path or a dataset name; ``FileNotFoundError`` if neither exists."""
+    candidate = Path(name_or_path).expanduser()
+    if candidate.exists():
+        return candidate
+    name = str(name_or_path)
+    base = Path(root).expanduser() if root is not None else dataset_root()
+    tried = []
+    for stem in dict.fromkeys([DATASET_ALIASES.get(name, name), name]):
+        for path in (base / f"{stem}.zarr", base / stem, base / f"{stem}.zarr.zip"):
+            tried.append(str(path))
+            if path.exists():
+                return path
+    raise FileNotFoundError(f"dataset {name!r} is neither an existing path nor a store in {base} (looked for "
+                            f"{', '.join(tried)}); create it with `dmzoo data make` or `dmzoo data import`, or set "
+                            f"{DATA_DIR_ENV}")
