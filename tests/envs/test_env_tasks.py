@@ -1,0 +1,69 @@
+"""Every registered task resets, steps with random actions and scores a (truncated) episode."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dmzoo.envs.evaluate import make_eval_env
+from dmzoo.envs.registry import get_task, list_tasks
+
+BUILTIN = [t.name for t in list_tasks() if not t.name.startswith("toy-")]
+STEPS = 3
+
+
+def test_expected_tasks_are_registered():
+    names = set(BUILTIN)
+    for required in (
+        "pusht", "pusht-keypoints", "pusht-corners", "pusht-image", "hopper", "halfcheetah", "walker2d",
+        "pointmaze-umaze", "pointmaze-medium", "pointmaze-large", "antmaze-umaze", "kitchen-mixed",
+        "lift", "can", "square",
+    ):
+        assert required in names
+
+
+def _check_space(space, meta):
+    if isinstance(meta, dict) and "shape" not in meta:
+        assert sorted(space.spaces) == sorted(meta), "obs keys differ from shape_meta"
+        for key, sub in meta.items():
+            assert list(space[key].shape) == sub["shape"], key
+    else:
+        assert list(space.shape) == meta["shape"]
+
+
+@pytest.mark.parametrize("name", BUILTIN)
+def test_task_resets_steps_and_scores(name):
+    task = get_task(name)
+    ok, why = task.available()
+    if not ok:
+        pytest.skip(why)
+    env = make_eval_env(task, max_episode_steps=STEPS)
+    try:
+        obs, _ = env.reset(seed=0)
+        meta = task.shape_meta["obs"]
+        _check_space(env.observation_space, meta if len(meta) > 1 or "obs" not in meta else meta["obs"])
+        assert env.observation_space.contains(obs) or isinstance(obs, dict)
+        assert list(env.action_space.shape) == task.shape_meta["action"]["shape"]
+        env.action_space.seed(0)
+        for t in range(STEPS):
+            obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+            assert np.isfinite(reward)
+            if terminated or truncated:
+                break
+        assert "episode" in info, "episode must end (truncated) after max_episode_steps"
+        ep = info["episode"]
+        assert ep["length"] == t + 1
+        assert ep["truncated"] or ep["terminated"]
+        from dmzoo.envs.scores import EpisodeRecord
+
+        rec = EpisodeRecord(0, 0, ep["return"], ep["length"], ep["terminated"], ep["truncated"], ep["success"], metrics=ep["metrics"])
+        assert math.isfinite(task.score_episode(rec))
+    finally:
+        env.close()
+
+
+def test_unknown_task_lists_the_registered_ones():
+    with pytest.raises(ValueError, match="hopper"):
+        get_task("hoppper")
