@@ -1,0 +1,48 @@
+"""Runs one evaluation over 2 gloo (CPU) processes and writes rank 0's result as JSON.
+
+Usage: python ddp_eval_worker.py OUT.json EPISODES NUM_ENVS SEED
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import socket
+import sys
+
+import torch.distributed as dist
+import torch.multiprocessing as mp
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _run(rank: int, world: int, port: int, out: str, episodes: int, num_envs: int, seed: int) -> None:
+    os.environ["MASTER_ADDR"], os.environ["MASTER_PORT"] = "127.0.0.1", str(port)
+    dist.init_process_group("gloo", rank=rank, world_size=world)
+    try:
+        from toy_tasks import TOY_TASK, ScriptedAgent, register_toy
+
+        from dmzoo.envs.evaluate import evaluate
+
+        register_toy()
+        result = evaluate(ScriptedAgent(), TOY_TASK, episodes=episodes, num_envs=num_envs, seed=seed)
+        payload = {
+            "rank": rank,
+            "summary": result.summary,
+            "records": [dataclasses.asdict(r) for r in result.records],
+            "world_size": result.config["world_size"],
+        }
+        with open(f"{out}.rank{rank}", "w") as f:
+            json.dump(payload, f)
+    finally:
+        dist.destroy_process_group()
+
+
+if __name__ == "__main__":
+    out, episodes, num_envs, seed = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+    mp.spawn(_run, args=(2, _free_port(), out, episodes, num_envs, seed), nprocs=2, join=True)
