@@ -74,7 +74,8 @@ def train_or_load_policies(env: str, cache: Path, *, seed: int, iterations: int,
 
 
 def select_snapshot(env: str, snapshots: list[Snapshot], kind: str, *, medium_target: float, action_noise: float,
-                    seed: int, candidates: int = 5, episodes: int = 3) -> tuple[Snapshot, float]:
+                    seed: int, horizon: int = 1000, candidates: int = 5,
+                    episodes: int = 3) -> tuple[Snapshot, float]:
     """Pick the behaviour policy: re-evaluate a few candidates with the dataset's action noise.
 
     A single noiseless evaluation per iteration is a noisy estimate, so the ``candidates``
@@ -92,7 +93,7 @@ def select_snapshot(env: str, snapshots: list[Snapshot], kind: str, *, medium_ta
     best: tuple[Snapshot, float] | None = None
     for rank, idx in enumerate(order):
         rng = np.random.default_rng([seed, 77, rank])
-        rets = [rollout(sim, snapshots[idx].policy, 20_000_000 + 100 * rank + e, action_noise=action_noise,
+        rets = [rollout(sim, snapshots[idx].policy, 20_000_000 + 100 * rank + e, horizon, action_noise=action_noise,
                         rng=rng).ret for e in range(episodes)]
         score = float(d4rl_normalized_score(env, np.mean(rets)))
         better = (best is None or (score > best[1] if kind == "expert"
@@ -127,7 +128,8 @@ def generate_locomotion(out: str | Path, *, env: str = "hopper", kind: str = "me
                                        time_budget_s=ars_time_budget_s, target_return=hi, config=cfg,
                                        progress=progress)
     chosen, chosen_score = select_snapshot(env, snapshots, "expert" if kind == "expert" else "medium",
-                                           medium_target=medium_target, action_noise=action_noise, seed=seed)
+                                           medium_target=medium_target, action_noise=action_noise, seed=seed,
+                                           horizon=cfg.horizon)
     policy_time = time.perf_counter() - t0
     sim = make_locomotion_env(env)
     replay: ARSResult | None = None
@@ -144,7 +146,8 @@ def generate_locomotion(out: str | Path, *, env: str = "hopper", kind: str = "me
         if replay is not None:
             return replay.replay[i][1].as_episode()
         rng = np.random.default_rng([seed, i])
-        return rollout(sim, chosen.policy, seed * 1_000_000 + i, action_noise=action_noise, rng=rng).as_episode()
+        return rollout(sim, chosen.policy, seed * 1_000_000 + i, cfg.horizon, action_noise=action_noise,
+                       rng=rng).as_episode()
 
     def extra(store: EpisodeStore) -> dict[str, float]:
         ends = store.episode_ends
