@@ -22,7 +22,6 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from dmzoo.envs.agent import Agent
-from dmzoo.envs.metrics import EpisodeMetrics
 from dmzoo.envs.registry import Task, get_task
 from dmzoo.envs.scores import EpisodeRecord
 from dmzoo.envs.video import EpisodeVideo
@@ -226,6 +225,9 @@ def evaluate(
         envs.close()
         if bar is not None:
             bar.close()
+
+    # torchmetrics (and torch) are imported here, not at module import: listing tasks stays fast
+    from dmzoo.envs.metrics import EpisodeMetrics
 
     metric = EpisodeMetrics(confidence=confidence).to(device)
     metric.update(records, latency_ms, calls)
