@@ -10,7 +10,7 @@ pytest.importorskip("gym_pusht")
 import gym_pusht  # noqa: E402,F401
 import gymnasium as gym  # noqa: E402
 
-from dmzoo.data.generate.pusht import generate_pusht, pusht_keypoint_obs  # noqa: E402
+from dmzoo.data.generate.pusht import generate_pusht, local_keypoints, pusht_keypoint_obs  # noqa: E402
 from dmzoo.data.generate.pusht_expert import (GOAL_POSE, KEYPOINTS_LOCAL, PushTExpert, PushTSim,  # noqa: E402
                                               T_RECTS, block_keypoints, block_polygon, pose_error, read_state)
 
@@ -45,7 +45,17 @@ def test_keypoint_observation_layout():
     assert obs.shape == (20,)
     np.testing.assert_allclose(obs[-2:], [10.0, 20.0])
     # A quarter turn maps local (x, y) to (-y, x) about the block origin.
-    np.testing.assert_allclose(obs[:2], [256.0 - KEYPOINTS_LOCAL[0, 1], 256.0 + KEYPOINTS_LOCAL[0, 0]], atol=1e-9)
+    kp = local_keypoints()
+    np.testing.assert_allclose(obs[:2], [256.0 - kp[0, 1], 256.0 + kp[0, 0]], atol=1e-9)
+
+
+def test_keypoint_observation_matches_the_evaluation_wrapper():
+    from dmzoo.envs.pusht import PushTKeypointObservation
+
+    env = PushTKeypointObservation(_env())
+    obs, _ = env.reset(seed=2)
+    state = env.unwrapped.get_obs()
+    np.testing.assert_allclose(pusht_keypoint_obs(state), obs, atol=1e-9)
 
 
 def test_private_simulation_tracks_the_environment():
@@ -105,4 +115,4 @@ def test_short_generation_gives_valid_store_with_matching_card(tmp_path, obs_typ
     if obs_type == "keypoints":
         np.testing.assert_allclose(data["obs"][7], pusht_keypoint_obs(data["state"][7].astype(np.float64)),
                                    atol=1e-3)
-    assert card["keypoints_local"] == KEYPOINTS_LOCAL.tolist()
+    assert card["keypoints_local"] == local_keypoints().tolist()

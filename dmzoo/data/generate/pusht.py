@@ -5,8 +5,9 @@ Two observation variants (the ``obs`` key); both stores also hold every other vi
 ``state``      gym-pusht's own 5-dim state ``[agent_x, agent_y, block_x, block_y, block_angle]``
                (angle in [0, 2 pi)), as in diffusion_policy's ``state`` key;
 ``keypoints``  diffusion_policy's low-dim observation: 9 block keypoints then the agent position
-               (20 dims). The keypoints are ``KEYPOINTS_LOCAL`` (recorded in the card) placed at
-               the block pose.
+               (20 dims). The keypoints are :func:`dmzoo.envs.pusht.pusht_local_keypoints` (the
+               ones the ``pusht-keypoints`` evaluation task observes; recorded in the card) placed
+               at the block pose.
 
 Extra keys: ``state`` (5), ``keypoint`` (9, 2), optionally ``img`` (96x96x3 uint8), and
 ``info/coverage`` / ``info/success``. Actions are the agent target positions in pixels, as the
@@ -23,17 +24,24 @@ from typing import Literal
 import numpy as np
 
 from dmzoo.data.generate.common import Episode, write_dataset
-from dmzoo.data.generate.pusht_expert import KEYPOINTS_LOCAL, PushTExpert, block_keypoints
+from dmzoo.data.generate.pusht_expert import PushTExpert, block_keypoints
 from dmzoo.data.store import EpisodeStore
 
 ENV_ID = "gym_pusht/PushT-v0"
 ObsType = Literal["state", "keypoints"]
 
 
+def local_keypoints() -> np.ndarray:
+    """The block-frame keypoints of the ``pusht-keypoints`` task, so data and evaluation agree."""
+    from dmzoo.envs.pusht import pusht_local_keypoints
+
+    return np.asarray(pusht_local_keypoints(), dtype=np.float64)
+
+
 def pusht_keypoint_obs(state: np.ndarray) -> np.ndarray:
     """The 20-dim keypoint observation (9 block keypoints, then agent x, y) from a 5-dim state."""
     state = np.asarray(state, dtype=np.float64)
-    return np.concatenate([block_keypoints(state[2:5]).reshape(-1), state[:2]])
+    return np.concatenate([block_keypoints(state[2:5], local_keypoints()).reshape(-1), state[:2]])
 
 
 def _make_env(image: bool) -> object:
@@ -71,7 +79,8 @@ def rollout_expert_episode(env: object, expert: PushTExpert, seed: int, max_step
         if terminated:
             break
     state = np.asarray(rows["state"], dtype=np.float32)
-    keypoint = np.stack([block_keypoints(s[2:5]) for s in state.astype(np.float64)]).astype(np.float32)
+    local = local_keypoints()
+    keypoint = np.stack([block_keypoints(s[2:5], local) for s in state.astype(np.float64)]).astype(np.float32)
     obs = state if obs_type == "state" else np.concatenate(
         [keypoint.reshape(len(state), -1), state[:, :2]], axis=1)
     ep: Episode = {
@@ -126,7 +135,7 @@ def generate_pusht(out: str | Path, episodes: int = 200, *, seed: int = 0, obs_t
         "obs_type": obs_type,
         "obs_description": obs_desc,
         "action_description": "agent target position in pixels [x, y]",
-        "keypoints_local": KEYPOINTS_LOCAL.tolist(),
+        "keypoints_local": local_keypoints().tolist(),
         "success_definition": "coverage of the goal > 0.95 (gym-pusht)",
         "seed": seed,
         "max_steps": max_steps,
