@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
@@ -14,6 +15,7 @@ SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "bench" / "model_size
 def table():
     spec = importlib.util.spec_from_file_location("model_sizes", SCRIPT)
     module = importlib.util.module_from_spec(spec)
+    sys.modules["model_sizes"] = module  # dataclasses look their module up while the file executes
     spec.loader.exec_module(module)
     return module.measure()
 
