@@ -18,7 +18,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pymunk
 import shapely.geometry as sg
 
 # Geometry of gym-pusht's T (scale 30, length 4) in the block's local frame, and its agent.
@@ -124,20 +123,26 @@ def read_state(env: object) -> SimState:
 class PushTSim:
     """A private pymunk space built like gym-pusht's, to try candidate actions in.
 
-    The space is built by gym-pusht's own ``PushTEnv._setup`` (on a second environment instance
-    that never renders), so walls, shapes, masses and friction are the environment's.
+    Walls, agent and T are made by gym-pusht's own ``PushTEnv`` builders with the values of its
+    ``_setup``, so shapes, masses and friction are the environment's. The contact-counting
+    collision handler of ``_setup`` is left out: it only feeds ``info`` and costs a third of the
+    simulation time.
     """
 
     def __init__(self) -> None:
+        import pymunk
         from gym_pusht.envs.pusht import PushTEnv
 
-        self._env = PushTEnv(obs_type="state", render_mode="rgb_array")
-        self._env._setup()
-        self.agent, self.block = self._env.agent, self._env.block
-        self.space = self._env.space
-        self.k_p, self.k_v = self._env.k_p, self._env.k_v
-        self.dt = self._env.dt
-        self.substeps = int(1 / (self._env.dt * self._env.control_hz))
+        self.space = pymunk.Space()
+        self.space.gravity = 0, 0
+        self.space.damping = 0.0  # PushTEnv's default: bodies keep no velocity between steps
+        self.space.add(*[PushTEnv.add_segment(self.space, a, b, 2) for a, b in
+                         (((5, 506), (5, 5)), ((5, 5), (506, 5)), ((506, 5), (506, 506)), ((5, 506), (506, 506)))])
+        self.agent = PushTEnv.add_circle(self.space, (256, 400), AGENT_RADIUS)
+        self.block, _ = PushTEnv.add_tee(self.space, (256, 300), 0)
+        self.k_p, self.k_v = 100.0, 20.0  # PushTEnv's PD gains
+        self.dt = 0.01
+        self.substeps = 10  # 0.1 s control period at dt = 0.01
 
     def set_state(self, s: SimState) -> None:
         """Restore a state. The angle is set before the position: pymunk rotates a body about its
