@@ -14,7 +14,7 @@ import torch
 from torch import nn
 
 from .base import Denoiser
-from .common import activation, check_time, flat_sample, mlp, vector_condition
+from .common import check_time, flat_sample, mlp, vector_condition
 from .registry import DENOISERS
 from .time_embedding import build_time_embedding
 
