@@ -116,3 +116,19 @@ def test_short_generation_gives_valid_store_with_matching_card(tmp_path, obs_typ
         np.testing.assert_allclose(data["obs"][7], pusht_keypoint_obs(data["state"][7].astype(np.float64)),
                                    atol=1e-3)
     assert card["keypoints_local"] == local_keypoints().tolist()
+
+
+def test_relabelled_store_equals_a_fresh_run(tmp_path):
+    from dmzoo.data.generate.pusht import relabel_pusht
+
+    state = generate_pusht(tmp_path / "s.zarr", episodes=1, seed=8, obs_type="state", max_steps=30, progress=False)
+    fresh = generate_pusht(tmp_path / "k.zarr", episodes=1, seed=8, obs_type="keypoints", max_steps=30,
+                           progress=False)
+    relabelled = relabel_pusht(tmp_path / "s.zarr", tmp_path / "r.zarr", obs_type="keypoints", progress=False)
+    a, b = fresh.load_memory(), relabelled.load_memory()
+    assert sorted(a) == sorted(b)
+    for key in a:
+        np.testing.assert_allclose(a[key], b[key], atol=1e-4, err_msg=key)
+    assert relabelled.card["return_mean"] == pytest.approx(state.card["return_mean"])
+    with pytest.raises(ValueError, match="obs_type"):
+        relabel_pusht(tmp_path / "s.zarr", tmp_path / "x.zarr", obs_type="pixels")

@@ -146,3 +146,45 @@ def generate_pusht(out: str | Path, episodes: int = 200, *, seed: int = 0, obs_t
                              resume=resume, overwrite=overwrite, desc=f"pusht[{obs_type}]", progress=progress)
     finally:
         env.close()  # type: ignore[attr-defined]
+
+
+def relabel_pusht(source: str | Path, out: str | Path, *, obs_type: ObsType, overwrite: bool = False,
+                  progress: bool = True) -> EpisodeStore:
+    """Write the episodes of a generated PushT store again with another observation variant.
+
+    The expert and simulator are deterministic, so this gives the store a fresh run with
+    ``obs_type`` would give, in seconds instead of the planner's minutes: ``obs`` and ``keypoint``
+    are recomputed from the stored ``state``; everything else is copied.
+    """
+    if obs_type not in ("state", "keypoints"):
+        raise ValueError(f"obs_type must be 'state' or 'keypoints', got {obs_type!r}")
+    src = EpisodeStore.open(source)
+    missing = {"state", "action", "reward", "info/coverage"} - set(src.keys)
+    if missing:
+        raise ValueError(f"{source} is not a generated PushT store: it lacks keys {sorted(missing)}")
+    local = local_keypoints()
+
+    def make(i: int) -> Episode:
+        ep = src.episode(i)
+        state = ep["state"].astype(np.float64)
+        keypoint = np.stack([block_keypoints(s[2:5], local) for s in state])
+        ep["keypoint"] = keypoint.astype(np.float32)
+        ep["obs"] = (state if obs_type == "state" else
+                     np.concatenate([keypoint.reshape(len(state), -1), state[:, :2]], axis=1)).astype(np.float32)
+        return ep
+
+    keep = ("policy", "env_id", "action_description", "success_definition", "seed", "max_steps")
+    card = {k: v for k, v in src.card.items() if k in keep}
+    card.update({
+        "dataset": f"pusht_{obs_type}" + ("_image" if "img" in src.keys else ""),
+        "obs_type": obs_type,
+        "obs_description": ("gym-pusht state [agent_x, agent_y, block_x, block_y, block_angle]" if obs_type == "state"
+                            else "9 block keypoints (x, y) then agent (x, y); 20 dims"),
+        "keypoints_local": local.tolist(),
+        "relabelled_from": str(source),
+        "source_generation_wall_time_s": src.card.get("wall_time_s"),
+    })
+    return write_dataset(out, make, episodes=src.num_episodes, card=card, card_extra=_coverage_card,
+                         attrs={"source": "generated", "env_id": ENV_ID, "generator": "pusht",
+                                "relabelled_from": str(source)},
+                         resume=False, overwrite=overwrite, desc=f"relabel[{obs_type}]", progress=progress)

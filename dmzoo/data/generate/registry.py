@@ -81,6 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=None,
                         help="episodes (locomotion: maximum episodes; use --steps for the step budget)")
     parser.add_argument("--steps", type=int, default=None, help="locomotion only: number of environment steps")
+    parser.add_argument("--from-store", type=Path, default=None,
+                        help="pusht_state / pusht_keypoints only: re-label the episodes of an existing generated "
+                             "PushT store with this observation variant instead of running the expert again")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--overwrite", action="store_true", help="replace an existing store")
     parser.add_argument("--no-resume", action="store_true", help="discard a partial store instead of continuing it")
@@ -98,6 +101,22 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: --steps applies to the locomotion datasets only, not {args.name!r}", file=sys.stderr)
             return 2
         kw["steps"] = args.steps
+    if args.from_store is not None:
+        if args.name not in ("pusht_state", "pusht_keypoints"):
+            print(f"error: --from-store applies to pusht_state and pusht_keypoints, not {args.name!r}", file=sys.stderr)
+            return 2
+        from dmzoo.data.generate.pusht import relabel_pusht
+
+        out = args.out / f"{args.name}.zarr"
+        args.out.mkdir(parents=True, exist_ok=True)
+        try:
+            store = relabel_pusht(args.from_store, out, obs_type=args.name.split("_")[1],  # type: ignore[arg-type]
+                                  overwrite=args.overwrite, progress=not args.no_progress)
+        except (ValueError, FileExistsError, FileNotFoundError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 1
+        print(f"wrote {out}: episodes={store.num_episodes}, steps={store.num_steps}")
+        return 0
     episodes = args.episodes if args.episodes is not None else (10_000 if is_locomotion else spec.default_episodes)
     args.out.mkdir(parents=True, exist_ok=True)
     out = args.out / f"{args.name}.zarr"
