@@ -42,6 +42,7 @@ def test_task_resets_steps_and_scores(name):
     env = make_eval_env(task, max_episode_steps=STEPS)
     try:
         obs, _ = env.reset(seed=0)
+        first = obs
         meta = task.shape_meta["obs"]
         _check_space(env.observation_space, meta if len(meta) > 1 or "obs" not in meta else meta["obs"])
         assert env.observation_space.contains(obs) or isinstance(obs, dict)
@@ -60,8 +61,31 @@ def test_task_resets_steps_and_scores(name):
 
         rec = EpisodeRecord(0, 0, ep["return"], ep["length"], ep["terminated"], ep["truncated"], ep["success"], metrics=ep["metrics"])
         assert math.isfinite(task.score_episode(rec))
+        again, _ = env.reset(seed=0)  # the same seed gives the same initial state
+        if isinstance(first, dict):
+            assert all(np.array_equal(first[k], again[k]) for k in first)
+        else:
+            np.testing.assert_array_equal(first, again)
     finally:
         env.close()
+
+
+def test_image_task_with_history_and_chunks():
+    """Dict observations are stacked per key and batched per env through the vector env."""
+    from dmzoo.envs.evaluate import evaluate
+
+    shapes = []
+
+    class Recorder:
+        n_obs_steps, n_action_steps = 2, 3
+
+        def act(self, obs):
+            shapes.append({k: v.shape for k, v in obs.items()})
+            return np.full((obs["agent_pos"].shape[0], 3, 2), 256.0, dtype=np.float32)
+
+    result = evaluate(Recorder(), "pusht-image", episodes=2, num_envs=2, seed=0, max_episode_steps=6)
+    assert shapes[0] == {"image": (2, 2, 3, 96, 96), "agent_pos": (2, 2, 2)}
+    assert [r.length for r in result.records] == [6, 6] and len(shapes) == 2  # two chunks of three steps
 
 
 def test_unknown_task_lists_the_registered_ones():
