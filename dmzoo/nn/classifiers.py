@@ -173,10 +173,13 @@ class HalfDiT1d(Classifier):
         dropout: float = 0.0,
         time_embedding: str = "fourier",
         time_scale: float = 1.0,
+        n_cond_tokens: int = 0,
     ) -> None:
         super().__init__()
         self.out_dim = out_dim
-        self.trunk = DiTTrunk(x_dim, max_horizon, cond_dim, emb_dim, d_model, n_heads, depth, dropout, time_embedding, time_scale)
+        self.trunk = DiTTrunk(
+            x_dim, max_horizon, cond_dim, emb_dim, d_model, n_heads, depth, dropout, time_embedding, time_scale, n_cond_tokens
+        )
         self.norm = nn.LayerNorm(d_model, elementwise_affine=False, eps=1e-6)
         self.ada = nn.Sequential(nn.SiLU(), nn.Linear(d_model, 2 * d_model))
         self.head = nn.Sequential(nn.Linear(d_model, d_model), nn.SiLU(), nn.Linear(d_model, out_dim))

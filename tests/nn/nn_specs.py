@@ -15,6 +15,11 @@ class Spec:
     kwargs: dict = field(default_factory=dict)
     x_shape: tuple[int, ...] = (4,)  # one sample, without the batch dimension
     cond_shape: tuple[int, ...] = (3,)  # one condition embedding, without the batch dimension
+    label: str = ""  # test id when one architecture appears twice
+
+    @property
+    def id(self) -> str:
+        return self.label or self.name
 
     def build(self, **overrides) -> torch.nn.Module:
         return build_denoiser(self.name, **{**self.kwargs, **overrides})
@@ -35,6 +40,13 @@ SPECS = [
     Spec("Chi_UNet1d", dict(x_dim=3, cond_dim=3, model_dim=8, emb_dim=8, dim_mult=(1, 2, 2)), x_shape=(8, 3)),
     Spec("DiT1d", dict(x_dim=3, max_horizon=8, cond_dim=3, emb_dim=8, d_model=16, n_heads=2, depth=2), x_shape=(8, 3)),
     Spec(
+        "DiT1d",
+        dict(x_dim=3, max_horizon=8, cond_dim=3, n_cond_tokens=2, emb_dim=8, d_model=16, n_heads=2, depth=2),
+        x_shape=(8, 3),
+        cond_shape=(2, 3),
+        label="DiT1d-tokens",
+    ),
+    Spec(
         "Pearce_Transformer",
         dict(x_dim=4, cond_dim=3, n_cond_tokens=2, emb_dim=8, token_dim=8, n_heads=2, n_layers=2),
         cond_shape=(2, 3),
@@ -46,7 +58,7 @@ SPECS = [
         cond_shape=(2, 3),
     ),
 ]
-IDS = [s.name for s in SPECS]
+IDS = [s.id for s in SPECS]
 
 
 @torch.no_grad()

@@ -168,3 +168,18 @@ def test_registry_resolves_paper_and_class_names():
         build_denoiser("UNet3d")
     with pytest.raises(ValueError, match=r"unknown argument\(s\) \['hiden_dim'\]"):
         build_denoiser("DQL_MLP", x_dim=3, hiden_dim=8)
+
+
+def test_dit_token_condition_cross_attends_to_every_token():
+    torch.manual_seed(0)
+    net = perturb(DiT1d(x_dim=3, max_horizon=8, cond_dim=4, n_cond_tokens=3, emb_dim=8, d_model=16, n_heads=2, depth=1)).eval()
+    x, t, c = torch.randn(2, 8, 3), torch.rand(2), torch.randn(2, 3, 4)
+    base = net(x, t, c)
+    for k in range(3):
+        c2 = c.clone()
+        c2[:, k] += 1.0
+        assert (net(x, t, c2) - base).abs().amax(dim=(1, 2)).min() > 0, f"token {k} is ignored"
+    with pytest.raises(ValueError, match=r"\(2, 3, 4\)"):
+        net(x, t, torch.randn(2, 2, 4))
+    with pytest.raises(ValueError, match="needs cond_dim > 0"):
+        DiT1d(x_dim=3, max_horizon=8, n_cond_tokens=2)
