@@ -2,7 +2,26 @@
 
 Every denoiser follows ``forward(x, t, condition=None)`` (see :mod:`dmzoo.nn.base`) and is
 registered under its class name and the paper's name, so configs can say
-``build_denoiser("Chi_UNet1d", x_dim=10, cond_dim=38)``.
+``build_denoiser("Chi_UNet1d", x_dim=10, cond_dim=38)``. Common arguments: ``x_dim`` (the
+last dimension of ``x``, or the whole sample size for the MLP denoisers), ``cond_dim`` (the size of
+the condition embedding; 0 builds an unconditional network), ``time_embedding`` (``"sinusoidal"``,
+``"fourier"`` or ``"learned_fourier"``) and ``time_scale`` (multiplies ``t`` before embedding).
+
+==================  ======================  ===========================================================
+paper name          x                       condition embedding
+==================  ======================  ===========================================================
+DQL_MLP             (B, D) or (B, H, d)     (B, cond_dim); tokens are flattened
+LNResnet            (B, D) or (B, H, d)     (B, cond_dim); tokens are flattened
+Pearce_MLP          (B, D) or (B, H, d)     (B, cond_dim); tokens are flattened
+SfBC_UNet           (B, D) or (B, H, d)     (B, cond_dim); tokens are flattened
+Janner_UNet1d       (B, H, x_dim), any H*   (B, cond_dim)
+Chi_UNet1d          (B, H, x_dim), any H*   (B, cond_dim), FiLM
+DiT1d               (B, H <= max, x_dim)    (B, cond_dim), or (B, n_cond_tokens, cond_dim) tokens
+Pearce_Transformer  (B, D) or (B, H, d)     (B, n_cond_tokens, cond_dim) tokens
+Chi_Transformer     (B, H <= max, x_dim)    (B, n_cond_tokens, cond_dim) tokens (time + obs memory)
+==================  ======================  ===========================================================
+
+(*) divisible by ``2 ** (len(dim_mult) - 1)``. A ``None`` condition means a zero embedding.
 """
 
 from .base import ConditionEncoder, Denoiser, IdentityCondition
