@@ -26,7 +26,7 @@ from dmzoo.data.store import EpisodeStore
 from dmzoo.data.tasks import resolve_dataset
 from dmzoo.data.trajectory import TrajectoryDataset
 from dmzoo.data.transition import TransitionDataset
-from dmzoo.data.windows import EpisodeData, batched_collate
+from dmzoo.data.windows import EpochBatchSampler, EpisodeData, batched_collate
 
 
 def split_episodes(num_episodes: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -125,11 +125,11 @@ class EpisodeDataModule(L.LightningDataModule):
         self.val_dataset = self.make_dataset(data, val) if val.size else None
 
     def _loader(self, dataset: torch.utils.data.Dataset, batch_size: int, shuffle: bool) -> torch.utils.data.DataLoader:
-        generator = torch.Generator().manual_seed(self.seed) if shuffle else None
-        return torch.utils.data.DataLoader(
-            dataset, batch_size=batch_size, shuffle=shuffle, drop_last=self.drop_last and shuffle
-            and len(dataset) >= batch_size, num_workers=self.num_workers, collate_fn=batched_collate,
-            pin_memory=self.pin_memory, generator=generator, persistent_workers=self.num_workers > 0)
+        sampler = EpochBatchSampler(len(dataset), batch_size, shuffle=shuffle, drop_last=self.drop_last and shuffle,
+                                    seed=self.seed)
+        return torch.utils.data.DataLoader(dataset, batch_sampler=sampler, num_workers=self.num_workers,
+                                           collate_fn=batched_collate, pin_memory=self.pin_memory,
+                                           persistent_workers=self.num_workers > 0)
 
     def train_dataloader(self) -> torch.utils.data.DataLoader:
         if self.train_dataset is None:

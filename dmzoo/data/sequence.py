@@ -65,7 +65,8 @@ class SequenceDataset(torch.utils.data.Dataset):
 
     def __getitems__(self, indices: Sequence[int] | np.ndarray) -> dict[str, np.ndarray]:
         idx = np.asarray(indices, dtype=np.int64)
-        rows, _ = window_rows(self.starts[idx], self.ends[idx], self.offsets[idx], self.horizon)
+        rows, _ = window_rows(np.take(self.starts, idx), np.take(self.ends, idx), np.take(self.offsets, idx),
+                              self.horizon)
         batch: dict[str, np.ndarray] = {}
         for name in self.obs_keys:
             batch[name] = gather_rows(self.data.arrays[self.key_map.get(name, name)], rows[:, :self.obs_horizon])

@@ -99,19 +99,20 @@ class TrajectoryDataset(torch.utils.data.Dataset):
 
     def __getitems__(self, indices: Sequence[int] | np.ndarray) -> dict[str, np.ndarray]:
         idx = np.asarray(indices, dtype=np.int64)
-        rows, valid = window_rows(self.starts[idx], self.ends[idx], self.offsets[idx], self.horizon)
+        rows, valid = window_rows(np.take(self.starts, idx), np.take(self.ends, idx), np.take(self.offsets, idx),
+                                  self.horizon)
         batch: dict[str, np.ndarray] = {}
         for name in self.keys:
             values = gather_rows(self.data.arrays[self.key_map.get(name, name)], rows)
-            if self.padding == "zero":
-                values = values * valid.reshape(valid.shape + (1,) * (values.ndim - 2)).astype(values.dtype)
+            if self.padding == "zero" and not valid.all():
+                values[~valid] = 0  # values is a fresh gather, so zeroing in place is safe
             batch[name] = values
         batch["mask"] = valid
         if self.has_returns:
             first = rows[:, 0]
-            batch["value"] = self.rtg[first]
-            batch["rtg"] = np.where(valid, self.rtg[rows], np.float32(0.0))
-            batch["episode_return"] = self.episode_returns[self.step_episode[first]]
+            batch["value"] = np.take(self.rtg, first)
+            batch["rtg"] = np.where(valid, np.take(self.rtg, rows), np.float32(0.0))
+            batch["episode_return"] = np.take(self.episode_returns, np.take(self.step_episode, first))
         return batch
 
     def __getitem__(self, index: int) -> dict[str, Any]:

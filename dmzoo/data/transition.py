@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from dmzoo.data.windows import EpisodeData, select_episodes, unbatch
+from dmzoo.data.windows import EpisodeData, select_episodes, take_rows, unbatch
 
 REWARD_NORMALIZATIONS = (None, "returns_range", "standard")
 
@@ -84,14 +84,14 @@ class TransitionDataset(torch.utils.data.Dataset):
         return int(self.index.shape[0])
 
     def __getitems__(self, indices: Sequence[int] | np.ndarray) -> dict[str, np.ndarray]:
-        rows = self.index[np.asarray(indices, dtype=np.int64)]
-        nxt = rows if self.next_index is None else self.next_index[rows]
+        rows = np.take(self.index, np.asarray(indices, dtype=np.int64))
+        nxt = rows if self.next_index is None else np.take(self.next_index, rows)
         return {
-            "obs": np.asarray(self.obs[rows]),
-            "action": np.asarray(self.action[rows]),
-            "reward": self.reward[rows][:, None],
-            "next_obs": np.asarray(self.next_obs[nxt]),
-            "terminal": self.terminal[rows][:, None],
+            "obs": take_rows(self.obs, rows),
+            "action": take_rows(self.action, rows),
+            "reward": np.take(self.reward, rows)[:, None],
+            "next_obs": take_rows(self.next_obs, nxt),
+            "terminal": np.take(self.terminal, rows)[:, None],
         }
 
     def __getitem__(self, index: int) -> dict[str, Any]:

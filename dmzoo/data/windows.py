@@ -96,10 +96,16 @@ def window_starts(lengths: np.ndarray, window: int, pad_before: int, pad_after: 
     return episodes, offsets
 
 
+def take_rows(source: Any, rows: np.ndarray) -> np.ndarray:
+    """``source[rows]`` for a 1-D index array (numpy arrays via the faster ``np.take``)."""
+    return np.take(source, rows, axis=0) if isinstance(source, np.ndarray) else np.asarray(source[rows])
+
+
 def gather_rows(source: Any, rows: np.ndarray) -> np.ndarray:
     """``source[rows]`` for an index array of any shape (one gather, then reshape)."""
     flat = rows.reshape(-1)
-    out = np.asarray(source[flat])
+    # np.take is ~3x faster than fancy indexing for row gathers of in-memory arrays.
+    out = np.take(source, flat, axis=0) if isinstance(source, np.ndarray) else np.asarray(source[flat])
     return out.reshape(rows.shape + tuple(out.shape[1:]))
 
 
@@ -109,9 +115,10 @@ def window_rows(starts: np.ndarray, ends: np.ndarray, offsets: np.ndarray, lengt
     ``starts``/``ends`` are each window's episode bounds (end exclusive), ``offsets`` the first
     row relative to the episode start. Clipping is what produces edge padding.
     """
-    raw = starts[:, None] + offsets[:, None] + np.arange(length)[None, :]
-    valid = (raw >= starts[:, None]) & (raw < ends[:, None])
-    return np.clip(raw, starts[:, None], ends[:, None] - 1), valid
+    raw = (starts + offsets)[:, None] + np.arange(length)
+    # minimum/maximum instead of np.clip with array bounds: half the time on (256, 32) windows
+    rows = np.minimum(np.maximum(raw, starts[:, None]), (ends - 1)[:, None])
+    return rows, rows == raw
 
 
 def select_episodes(data: EpisodeData, episodes: Sequence[int] | np.ndarray | None) -> np.ndarray:
@@ -142,3 +149,37 @@ def batched_collate(batch: Any) -> Any:
 def unbatch(batch: Mapping[str, Any], i: int) -> dict[str, Any]:
     """Row ``i`` of a batch dict (``__getitem__`` is ``__getitems__`` of one index)."""
     return {k: unbatch(v, i) if isinstance(v, Mapping) else v[i] for k, v in batch.items()}
+
+
+class EpochBatchSampler(torch.utils.data.Sampler):
+    """Yields whole batches of indices as numpy arrays (for ``DataLoader(batch_sampler=...)``).
+
+    torch's ``BatchSampler`` builds a Python list of ints per batch, which costs about as much as
+    gathering the batch itself; slicing a numpy permutation does not. Epoch ``e`` is shuffled with
+    ``default_rng([seed, e])``, so a run is reproducible and every epoch differs.
+    """
+
+    def __init__(self, num_samples: int, batch_size: int, *, shuffle: bool = True, drop_last: bool = False,
+                 seed: int = 0) -> None:
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        self.num_samples = int(num_samples)
+        self.batch_size = int(batch_size)
+        self.shuffle = shuffle
+        # Dropping the last partial batch would leave nothing of a dataset smaller than one batch.
+        self.drop_last = drop_last and self.num_samples >= self.batch_size
+        self.seed = int(seed)
+        self.epoch = 0
+
+    def __len__(self) -> int:
+        full, rest = divmod(self.num_samples, self.batch_size)
+        return full if self.drop_last or rest == 0 else full + 1
+
+    def __iter__(self):
+        if self.shuffle:
+            order = np.random.default_rng([self.seed, self.epoch]).permutation(self.num_samples)
+        else:
+            order = np.arange(self.num_samples)
+        self.epoch += 1
+        for b in range(len(self)):
+            yield order[b * self.batch_size:(b + 1) * self.batch_size]
