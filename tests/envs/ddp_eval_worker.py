@@ -1,4 +1,6 @@
-"""Runs one evaluation over 2 gloo (CPU) processes and writes rank 0's result as JSON.
+"""Runs one evaluation over 2 gloo (CPU) processes and writes each rank's result as JSON.
+
+The processes are forked after the imports, so they do not pay for importing torch again.
 
 Usage: python ddp_eval_worker.py OUT.json EPISODES NUM_ENVS SEED
 """
@@ -13,6 +15,10 @@ import sys
 
 import torch.distributed as dist
 import torch.multiprocessing as mp
+from toy_tasks import TOY_TASK, ScriptedAgent, register_toy
+
+from dmzoo.envs import metrics  # noqa: F401  (torchmetrics, imported once before forking)
+from dmzoo.envs.evaluate import evaluate
 
 
 def _free_port() -> int:
@@ -25,10 +31,6 @@ def _run(rank: int, world: int, port: int, out: str, episodes: int, num_envs: in
     os.environ["MASTER_ADDR"], os.environ["MASTER_PORT"] = "127.0.0.1", str(port)
     dist.init_process_group("gloo", rank=rank, world_size=world)
     try:
-        from toy_tasks import TOY_TASK, ScriptedAgent, register_toy
-
-        from dmzoo.envs.evaluate import evaluate
-
         register_toy()
         result = evaluate(ScriptedAgent(), TOY_TASK, episodes=episodes, num_envs=num_envs, seed=seed)
         payload = {
@@ -45,4 +47,6 @@ def _run(rank: int, world: int, port: int, out: str, episodes: int, num_envs: in
 
 if __name__ == "__main__":
     out, episodes, num_envs, seed = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
-    mp.spawn(_run, args=(2, _free_port(), out, episodes, num_envs, seed), nprocs=2, join=True)
+    mp.start_processes(
+        _run, args=(2, _free_port(), out, episodes, num_envs, seed), nprocs=2, join=True, start_method="fork"
+    )
