@@ -48,6 +48,12 @@ def _locomotion(env: str, kind: str) -> Callable[..., EpisodeStore]:
     return make
 
 
+def _lift(out: Path, episodes: int, **kw: object) -> EpisodeStore:
+    from dmzoo.data.generate.robosuite_lift import generate_lift
+
+    return generate_lift(out, episodes, **kw)  # type: ignore[arg-type]
+
+
 DATASETS: dict[str, DatasetSpec] = {}
 
 
@@ -61,6 +67,7 @@ _register(DatasetSpec("pusht_keypoints", "PushT expert demos, 9 keypoints + agen
                       _pusht("keypoints")))
 _register(DatasetSpec("pusht_image", "PushT expert demos with 96x96 images and keypoint observations", 200,
                       _pusht("keypoints", image=True)))
+_register(DatasetSpec("lift_scripted", "robosuite Lift scripted demos (Robomimic HDF5 + store)", 50, _lift))
 for _maze in ("umaze", "medium", "large"):
     for _noisy in (False, True):
         _register(DatasetSpec(f"pointmaze_{_maze}" + ("_noisy" if _noisy else ""),
