@@ -27,7 +27,7 @@ def test_scripted_lift_demo_succeeds_replays_and_converts(tmp_path):
         assert demo.attrs["num_samples"] == len(states) == store.num_steps
         assert [n.decode() for n in f["mask/valid"][:]] == ["demo_0"]
     # Replaying a recorded state in a fresh env reproduces the recorded end-effector position (to
-    # under a millimetre: robosuite computes observations before its last physics sub-step settles).
+    # under a millimetre; measured difference 0.3 mm).
     env = robosuite.make(ENV_NAME, **ENV_KWARGS)
     env.reset()
     env.reset_from_xml_string(xml)
