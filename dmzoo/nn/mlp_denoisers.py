@@ -46,7 +46,7 @@ class DQLMlp(Denoiser):
     def forward(self, x: torch.Tensor, t: torch.Tensor, condition: torch.Tensor | None = None) -> torch.Tensor:
         flat, shape = flat_sample(x, self.x_dim, type(self).__name__)
         check_time(t, x.shape[0], type(self).__name__)
-        parts = [flat, self.time_mlp(self.time_embedding(t)).to(flat.dtype)]
+        parts = [flat, self.time_mlp(self.time_embedding(t).to(flat.dtype))]
         cond = vector_condition(condition, self.cond_dim, x.shape[0], flat, type(self).__name__)
         if cond is not None:
             parts.append(cond)
@@ -102,7 +102,7 @@ class LNResnet(Denoiser):
     def forward(self, x: torch.Tensor, t: torch.Tensor, condition: torch.Tensor | None = None) -> torch.Tensor:
         flat, shape = flat_sample(x, self.x_dim, type(self).__name__)
         check_time(t, x.shape[0], type(self).__name__)
-        parts = [flat, self.time_mlp(self.time_embedding(t)).to(flat.dtype)]
+        parts = [flat, self.time_mlp(self.time_embedding(t).to(flat.dtype))]
         cond = vector_condition(condition, self.cond_dim, x.shape[0], flat, type(self).__name__)
         if cond is not None:
             parts.append(cond)
@@ -165,7 +165,7 @@ class SfBCUNet(Denoiser):
     def forward(self, x: torch.Tensor, t: torch.Tensor, condition: torch.Tensor | None = None) -> torch.Tensor:
         flat, shape = flat_sample(x, self.x_dim, type(self).__name__)
         check_time(t, x.shape[0], type(self).__name__)
-        emb = self.time_mlp(self.time_embedding(t)).to(flat.dtype)
+        emb = self.time_mlp(self.time_embedding(t).to(flat.dtype))
         cond = vector_condition(condition, self.cond_dim, x.shape[0], flat, type(self).__name__)
         if cond is not None:
             emb = emb + self.cond_proj(cond)

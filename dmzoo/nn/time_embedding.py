@@ -24,7 +24,8 @@ def _check_time(t: torch.Tensor) -> torch.Tensor:
         t = t[:, 0]
     if t.dim() != 1:
         raise ValueError(f"diffusion time must have shape (batch,), got {tuple(t.shape)}")
-    return t.float()
+    # float64 times stay float64 (double-precision networks); everything else is computed in float32.
+    return t if t.dtype == torch.float64 else t.float()
 
 
 class SinusoidalEmbedding(nn.Module):
@@ -48,7 +49,9 @@ class SinusoidalEmbedding(nn.Module):
         self.register_buffer("freqs", freqs, persistent=False)
 
     def forward(self, t: torch.Tensor) -> torch.Tensor:
-        args = self.scale * _check_time(t)[:, None] * self.freqs[None, :]
+        # float32 arithmetic even in a half-precision network: t * freq for t ~ 1000 needs the mantissa.
+        t = _check_time(t)
+        args = self.scale * t[:, None] * self.freqs.to(t.dtype)[None, :]
         return torch.cat([torch.cos(args), torch.sin(args)], dim=-1)
 
 
@@ -79,7 +82,8 @@ class FourierEmbedding(nn.Module):
             self.register_buffer("weight", weight)
 
     def forward(self, t: torch.Tensor) -> torch.Tensor:
-        args = 2.0 * math.pi * self.scale * _check_time(t)[:, None] * self.weight[None, :]
+        t = _check_time(t)
+        args = 2.0 * math.pi * self.scale * t[:, None] * self.weight.to(t.dtype)[None, :]
         return torch.cat([torch.cos(args), torch.sin(args)], dim=-1)
 
 

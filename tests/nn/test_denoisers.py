@@ -19,6 +19,9 @@ def test_output_shape_and_dtype(spec):
     net64 = net.double()
     out64 = net64(x.double(), t.double(), c.double())
     assert out64.shape == x.shape and out64.dtype == torch.float64
+    net16 = net.to(torch.bfloat16)  # time embeddings are computed in float32, then cast
+    out16 = net16(x.bfloat16(), (t * 1000).bfloat16(), c.bfloat16())
+    assert out16.dtype == torch.bfloat16 and torch.isfinite(out16.float()).all()
 
 
 @pytest.mark.parametrize("spec", SPECS, ids=IDS)
