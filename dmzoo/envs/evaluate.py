@@ -156,7 +156,7 @@ def evaluate(
     rank, world = _dist_info(distributed)
 
     todo = deque(range(rank, episodes, world))  # this rank's disjoint share
-    k = max(1, min(num_envs, len(todo)))
+    k = min(num_envs, len(todo))  # 0 when there are more ranks than episodes
 
     def env_fn(index: int) -> Callable[[], gym.Env]:
         record = video_dir is not None and rank == 0 and index == 0
@@ -165,19 +165,55 @@ def evaluate(
             video_dir if record else None, video_episodes,
         )
 
-    fns = [env_fn(i) for i in range(k)]
+    records: list[EpisodeRecord] = []
+    latency_ms, calls = 0.0, 0
+    if k > 0:
+        latency_ms, calls = _run_episodes(
+            agent, task, [env_fn(i) for i in range(k)], todo, seed, vectorization, n_action_steps, records,
+            progress and rank == 0, world, episodes,
+        )
+
+    # torchmetrics (and torch) are imported here, not at module import: listing tasks stays fast
+    from dmzoo.envs.metrics import EpisodeMetrics
+
+    metric = EpisodeMetrics(confidence=confidence).to(device)
+    metric.update(records, latency_ms, calls)
+    summary = metric.compute()
+    records = _gather_records(records, world)
+    config = {
+        "episodes": episodes, "num_envs": num_envs, "seed": seed, "vectorization": vectorization,
+        "n_obs_steps": n_obs_steps, "n_action_steps": n_action_steps, "world_size": world,
+        "max_episode_steps": max_episode_steps or task.max_episode_steps,
+    }
+    return EvalResult(task=task.name, records=records, summary=summary, config=config)
+
+
+def _run_episodes(
+    agent: Agent,
+    task: Task,
+    fns: list[Callable[[], gym.Env]],
+    todo: deque[int],
+    seed: int,
+    vectorization: str,
+    n_action_steps: int | None,
+    records: list[EpisodeRecord],
+    progress: bool,
+    world: int,
+    total: int,
+) -> tuple[float, int]:
+    """Step ``len(fns)`` envs until every episode in ``todo`` is recorded; returns (act ms, act calls)."""
+    k = len(fns)
     if vectorization == "sync":
         envs: gym.vector.VectorEnv = gym.vector.SyncVectorEnv(fns, autoreset_mode=AutoresetMode.DISABLED)
     else:
         envs = gym.vector.AsyncVectorEnv(fns, autoreset_mode=AutoresetMode.DISABLED)
-
-    records: list[EpisodeRecord] = []
     latency_ms, calls = 0.0, 0
     bar = None
-    if progress and rank == 0:
+    if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(todo) * world, desc=f"eval {task.name}", unit="ep")
+        # rank 0 sees only its own episodes; the other ranks progress at about the same rate
+        bar = tqdm(total=total, desc=f"eval {task.name}", unit="ep")
 
     assigned: list[int | None] = [None] * k
 
@@ -215,7 +251,7 @@ def evaluate(
                     rec.score = task.score_episode(rec)
                     records.append(rec)
                     if bar is not None:
-                        bar.update(world)
+                        bar.update(min(world, total - bar.n))
                 seeds[i] = next_seed(int(i))
             if any(a is not None for a in assigned):
                 obs, _ = envs.reset(seed=seeds, options={"reset_mask": done})
@@ -226,19 +262,7 @@ def evaluate(
         if bar is not None:
             bar.close()
 
-    # torchmetrics (and torch) are imported here, not at module import: listing tasks stays fast
-    from dmzoo.envs.metrics import EpisodeMetrics
-
-    metric = EpisodeMetrics(confidence=confidence).to(device)
-    metric.update(records, latency_ms, calls)
-    summary = metric.compute()
-    records = _gather_records(records, world)
-    config = {
-        "episodes": episodes, "num_envs": num_envs, "seed": seed, "vectorization": vectorization,
-        "n_obs_steps": n_obs_steps, "n_action_steps": n_action_steps, "world_size": world,
-        "max_episode_steps": max_episode_steps or task.max_episode_steps,
-    }
-    return EvalResult(task=task.name, records=records, summary=summary, config=config)
+    return latency_ms, calls
 
 
 def _check_action(action: np.ndarray, space_shape: tuple[int, ...], k: int, n_action_steps: int | None) -> np.ndarray:

@@ -81,3 +81,30 @@ def test_episode_statistics_record():
     assert ep["return"] == 10.0 and ep["length"] == 5 and ep["seed"] == 3
     assert ep["terminated"] and not ep["truncated"] and not ep["success"]
     assert ep["metrics"]["c"] == pytest.approx(0.003)
+
+
+def test_numpy_fn_wraps_a_torch_normaliser():
+    import torch
+
+    from dmzoo.envs.wrappers import numpy_fn
+
+    fn = numpy_fn(lambda t: t * torch.tensor([2.0]) + 1.0)
+    out = fn(np.array([[0.5], [-1.0]]))
+    assert isinstance(out, np.ndarray)
+    np.testing.assert_allclose(out, [[2.0], [-1.0]])
+
+
+def test_evaluate_unnormalises_the_agents_actions():
+    from toy_tasks import TOY_TASK, register_toy
+
+    from dmzoo.envs.evaluate import evaluate
+
+    register_toy()
+
+    class Half:
+        def act(self, obs):
+            return np.full((obs.shape[0], 1), 0.5)
+
+    result = evaluate(Half(), TOY_TASK, episodes=2, seed=0, action_unnormalize=lambda a: a * 4.0)
+    for r in result.records:
+        assert r.episode_return == pytest.approx(2.0 * r.length)  # each step applied 0.5 * 4
