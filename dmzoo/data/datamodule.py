@@ -13,6 +13,7 @@ algorithm keeps them as buffers, so checkpoints are self-contained.
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -27,6 +28,18 @@ from dmzoo.data.tasks import resolve_dataset
 from dmzoo.data.trajectory import TrajectoryDataset
 from dmzoo.data.transition import TransitionDataset
 from dmzoo.data.windows import EpochBatchSampler, EpisodeData, batched_collate
+
+
+_KEY_SPEC = re.compile(r"^(?P<key>[\w./-]+?)(?:\[(?P<start>-?\d*):(?P<stop>-?\d*)\])?$")
+
+
+def parse_key_spec(spec: str) -> tuple[str, slice]:
+    """``"state[:2]"`` -> ``("state", slice(None, 2))``: a store key and a column slice of its flattened rows."""
+    m = _KEY_SPEC.match(spec)
+    if m is None:
+        raise ValueError(f"key spec {spec!r} must look like 'key' or 'key[start:stop]'")
+    start, stop = m.group("start"), m.group("stop")
+    return m.group("key"), slice(int(start) if start else None, int(stop) if stop else None)
 
 
 def split_episodes(num_episodes: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -52,6 +65,8 @@ class EpisodeDataModule(L.LightningDataModule):
         key_map: batch name -> store key (e.g. ``{"obs": "state"}`` for diffusion_policy files).
         lazy_keys: store keys left on disk behind a decoded-chunk cache (images).
         cache_bytes: chunk-cache size per lazy key and process.
+        concat_keys: batch name -> store key specs concatenated (flattened per step) into a new key,
+            e.g. ``{"obs": ["keypoint", "state[:2]"]}`` for diffusion_policy's 20-dim PushT observation.
         max_episodes: use only the first N episodes of the store (quick experiments, tests).
         data_root: root for dataset names (default: ``$DMZOO_DATA_DIR``).
     """
@@ -59,7 +74,8 @@ class EpisodeDataModule(L.LightningDataModule):
     def __init__(self, dataset: str | os.PathLike, *, batch_size: int = 256, val_batch_size: int | None = None,
                  val_fraction: float = 0.0, seed: int = 0, num_workers: int = 0, pin_memory: bool = False,
                  drop_last: bool = True, key_map: Mapping[str, str] | None = None, lazy_keys: Sequence[str] = (),
-                 cache_bytes: int = 256 << 20, max_episodes: int | None = None,
+                 cache_bytes: int = 256 << 20, concat_keys: Mapping[str, Sequence[str]] | None = None,
+                 max_episodes: int | None = None,
                  data_root: str | os.PathLike | None = None) -> None:
         super().__init__()
         if batch_size < 1:
@@ -76,6 +92,10 @@ class EpisodeDataModule(L.LightningDataModule):
         self.drop_last = bool(drop_last)
         self.key_map = dict(key_map or {})
         self.lazy_keys = tuple(lazy_keys)
+        self.concat_keys = {name: [parse_key_spec(spec) for spec in specs] for name, specs in (concat_keys or {}).items()}
+        clash = sorted(set(self.concat_keys) & set(self.key_map))
+        if clash:
+            raise ValueError(f"batch names {clash} are given both in key_map and concat_keys")
         self.cache_bytes = int(cache_bytes)
         self.max_episodes = max_episodes
         self.data: EpisodeData | None = None
@@ -96,7 +116,13 @@ class EpisodeDataModule(L.LightningDataModule):
         raise NotImplementedError
 
     def store_key(self, name: str) -> str:
-        return self.key_map.get(name, name)
+        return name if name in self.concat_keys else self.key_map.get(name, name)
+
+    def _load_keys(self, names: list[str]) -> list[str]:
+        keys: list[str] = []
+        for name in names:
+            keys += [k for k, _ in self.concat_keys[name]] if name in self.concat_keys else [self.store_key(name)]
+        return keys
 
     def setup(self, stage: str | None = None) -> None:
         if self.data is not None:
@@ -104,16 +130,22 @@ class EpisodeDataModule(L.LightningDataModule):
         store = EpisodeStore.open(self.path)
         self.store_attrs = store.attrs
         available = set(store.keys)
-        keys = [self.store_key(n) for n in self.required_names()]
+        keys = self._load_keys(self.required_names())
         missing = [k for k in keys if k not in available]
         if missing:
             raise KeyError(f"store {self.path} lacks keys {missing} (has {sorted(available)}); "
                            "pass key_map to map batch names onto its keys")
-        keys += [self.store_key(n) for n in self.optional_names() if self.store_key(n) in available]
+        keys += [k for k in self._load_keys(self.optional_names()) if k in available]
         keys = list(dict.fromkeys(keys))
         data = EpisodeData.from_store(store, keys=keys, lazy_keys=[k for k in keys if k in self.lazy_keys],
                                       cache_bytes=self.cache_bytes)
         store.close()
+        for name, parts in self.concat_keys.items():
+            if any(k in self.lazy_keys for k, _ in parts):
+                raise ValueError(f"concat_keys[{name!r}] uses a lazy (on-disk) key; concatenate low-dim keys only")
+            n_rows = int(data.episode_ends[-1])
+            data.arrays[name] = np.concatenate(
+                [np.asarray(data.arrays[k]).reshape(n_rows, -1)[:, cols].astype(np.float32) for k, cols in parts], axis=1)
         n = data.num_episodes if self.max_episodes is None else min(int(self.max_episodes), data.num_episodes)
         if n < 1:
             raise ValueError(f"store {self.path} has no episodes")

@@ -35,6 +35,8 @@ def resolve_dataset(name_or_path: str | os.PathLike, root: str | os.PathLike | N
     if candidate.exists():
         return candidate
     name = str(name_or_path)
+    if os.sep in name or name.endswith((".zarr", ".zip", ".hdf5")):
+        raise FileNotFoundError(f"dataset store {candidate} does not exist")
     base = Path(root).expanduser() if root is not None else dataset_root()
     tried = []
     for stem in dict.fromkeys([DATASET_ALIASES.get(name, name), name]):

@@ -122,3 +122,36 @@ def test_datamodule_feeds_trainer_fit(store_path):
     assert trainer.global_step == 5 and model.seen == 5 * 16
     assert not torch.equal(before, model.net.weight)
     assert "val_loss" in trainer.callback_metrics
+
+
+def test_diffusion_policy_pusht_zarr_with_key_map_and_concat(tmp_path):
+    """A diffusion_policy ReplayBuffer (zarr v2) feeds the policy module directly, no import step."""
+    import numcodecs
+    import zarr
+
+    rng = np.random.default_rng(0)
+    lengths = [30, 25, 40]
+    n = sum(lengths)
+    state = rng.uniform(0, 512, (n, 5)).astype(np.float32)
+    keypoint = rng.uniform(0, 512, (n, 9, 2)).astype(np.float32)
+    img = rng.integers(0, 255, (n, 12, 12, 3), dtype=np.uint8)
+    g = zarr.open_group(tmp_path / "pusht_replay.zarr", mode="w", zarr_format=2)
+    comp = numcodecs.Blosc(cname="lz4")
+    for k, v in {"state": state, "keypoint": keypoint, "img": img,
+                 "action": rng.uniform(0, 512, (n, 2)).astype(np.float32)}.items():
+        g.create_array(f"data/{k}", data=v, chunks=(16,) + v.shape[1:], compressors=comp)
+    g.create_array("meta/episode_ends", data=np.cumsum(lengths), compressors=comp)
+
+    dm = SequenceDataModule(tmp_path / "pusht_replay.zarr", horizon=16, obs_horizon=2, action_horizon=8,
+                            obs_keys=("obs", "image"), key_map={"image": "img"}, lazy_keys=("img",),
+                            concat_keys={"obs": ["keypoint", "state[:2]"]}, batch_size=8)
+    dm.setup()
+    ds = dm.train_dataset
+    batch = ds.__getitems__(np.arange(len(ds)))
+    assert batch["obs"].shape == (len(ds), 2, 20) and batch["image"].shape == (len(ds), 2, 12, 12, 3)
+    # window 1 of episode 0 starts at row 0: obs rows (0, 1) = 18 keypoint coords + agent (x, y)
+    np.testing.assert_array_equal(batch["obs"][1, 0], np.r_[keypoint[0].reshape(-1), state[0, :2]])
+    np.testing.assert_array_equal(batch["image"][1], img[[0, 1]])
+    assert dm.dims()["obs"] == (20,)
+    with pytest.raises(ValueError, match="key spec"):
+        SequenceDataModule(tmp_path / "pusht_replay.zarr", concat_keys={"obs": ["state[0]"]})
