@@ -76,3 +76,16 @@ def test_short_generation_gives_valid_store_with_matching_card(tmp_path, kind):
     if kind == "medium_replay":
         # All search rollouts up to the chosen iteration (4 per iteration with 2 directions).
         assert store.num_episodes == 4 * (card["ars_snapshot_iteration"] + 1)
+
+
+def test_stalled_search_stops_and_is_restarted_with_the_next_seed(tmp_path):
+    from dmzoo.data.generate.locomotion import train_or_load_policies
+
+    env = make_locomotion_env("hopper")
+    stalled = train_ars(env, 50, seed=0, config=TINY, stall_iterations=2, stall_return=1e9)
+    assert len(stalled.snapshots) == 2
+    snaps = train_or_load_policies("hopper", tmp_path / "c.npz", seed=0, iterations=3, time_budget_s=600,
+                                   target_return=1e9, config=TINY, restarts=1, stall_iterations=2, progress=False)
+    # Both runs stall (nothing reaches 3e8); the kept one is either seed 0 or 1 and is cached.
+    assert snaps[0].search_seed in (0, 1) and (tmp_path / "c.npz").exists()
+    assert load_snapshots(str(tmp_path / "c.npz"))[0].search_seed == snaps[0].search_seed

@@ -121,6 +121,7 @@ class Snapshot:
     eval_return: float
     env_steps: int
     wall_time_s: float
+    search_seed: int = 0  # the seed of the ARS run that made it (re-running it reproduces the snapshot)
 
 
 @dataclass
@@ -144,11 +145,14 @@ class ARSResult:
 
 def train_ars(env: object, iterations: int, *, seed: int = 0, config: ARSConfig | None = None,
               record_rollouts: bool = False, target_return: float | None = None,
-              time_budget_s: float | None = None, progress: Callable[[Snapshot], None] | None = None) -> ARSResult:
+              time_budget_s: float | None = None, stall_iterations: int | None = None,
+              stall_return: float = float("inf"),
+              progress: Callable[[Snapshot], None] | None = None) -> ARSResult:
     """Run ARS on an unwrapped MuJoCo env for up to ``iterations`` iterations.
 
-    Stops early once a snapshot's evaluation reaches ``target_return`` or after ``time_budget_s``
-    seconds. Deterministic for a given ``seed`` (MuJoCo is deterministic), so a second run with
+    Stops early once a snapshot's evaluation reaches ``target_return``, after ``time_budget_s``
+    seconds, or when no evaluation has reached ``stall_return`` after ``stall_iterations``
+    iterations (a search stuck in a local optimum, worth restarting with another seed). Deterministic for a given ``seed`` (MuJoCo is deterministic), so a second run with
     ``record_rollouts=True`` reproduces the same snapshots while keeping every search rollout.
     """
     cfg = config or ARSConfig()
@@ -184,13 +188,16 @@ def train_ars(env: object, iterations: int, *, seed: int = 0, config: ARSConfig 
         # Evaluate the updated policy with the statistics it will be frozen with.
         policy = LinearPolicy(weights.copy(), stats.mean.copy(), stats.std.copy())
         evals = [rollout(env, policy, 10_000_000 + it * 100 + e, cfg.horizon).ret for e in range(cfg.eval_episodes)]
-        snap = Snapshot(it, policy, float(np.mean(evals)), env_steps, time.perf_counter() - t0)
+        snap = Snapshot(it, policy, float(np.mean(evals)), env_steps, time.perf_counter() - t0, seed)
         result.snapshots.append(snap)
         if progress is not None:
             progress(snap)
         if target_return is not None and snap.eval_return >= target_return:
             break
         if time_budget_s is not None and snap.wall_time_s >= time_budget_s:
+            break
+        if (stall_iterations is not None and it + 1 >= stall_iterations
+                and max(s.eval_return for s in result.snapshots) < stall_return):
             break
     return result
 
@@ -207,6 +214,7 @@ def save_snapshots(path: str, snapshots: list[Snapshot]) -> None:
         "weights": np.stack([s.policy.weights for s in snapshots]),
         "obs_mean": np.stack([s.policy.obs_mean for s in snapshots]),
         "obs_std": np.stack([s.policy.obs_std for s in snapshots]),
+        "search_seed": np.array([s.search_seed for s in snapshots]),
     }
     tmp = f"{path}.tmp-{os.getpid()}.npz"
     np.savez_compressed(tmp, **arrays)
@@ -217,5 +225,6 @@ def load_snapshots(path: str) -> list[Snapshot]:
     """Read snapshots written by :func:`save_snapshots`."""
     with np.load(path, allow_pickle=False) as z:
         return [Snapshot(int(z["iteration"][i]), LinearPolicy(z["weights"][i], z["obs_mean"][i], z["obs_std"][i]),
-                         float(z["eval_return"][i]), int(z["env_steps"][i]), float(z["wall_time_s"][i]))
+                         float(z["eval_return"][i]), int(z["env_steps"][i]), float(z["wall_time_s"][i]),
+                         int(z["search_seed"][i]))
                 for i in range(len(z["iteration"]))]

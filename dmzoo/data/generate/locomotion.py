@@ -55,22 +55,43 @@ def make_locomotion_env(env: str) -> object:
 
 
 def train_or_load_policies(env: str, cache: Path, *, seed: int, iterations: int, time_budget_s: float,
-                           target_return: float | None, config: ARSConfig, progress: bool = True) -> list[Snapshot]:
-    """ARS snapshots for ``env``: read from ``cache`` if it exists, else trained and written there."""
+                           target_return: float | None, config: ARSConfig, restarts: int = 4,
+                           stall_iterations: int = 80, stall_fraction: float = 0.3,
+                           progress: bool = True) -> list[Snapshot]:
+    """ARS snapshots for ``env``: read from ``cache`` if it exists, else searched and written there.
+
+    A linear-policy search sometimes settles in a local optimum (Hopper standing, then falling,
+    for hundreds of iterations); a run whose evaluation has not reached ``stall_fraction`` of
+    ``target_return`` after ``stall_iterations`` iterations is restarted with the next seed
+    (``1000 * seed + k``), up to ``restarts`` times within ``time_budget_s``. The run with the best
+    snapshot is kept.
+    """
     if cache.exists():
         return load_snapshots(str(cache))
     sim = make_locomotion_env(env)
 
     def report(s: Snapshot) -> None:
         if progress and s.iteration % 10 == 0:
-            print(f"ars[{env}] iteration {s.iteration}: eval return {s.eval_return:.0f}, "
+            print(f"ars[{env}] seed {s.search_seed} iteration {s.iteration}: eval return {s.eval_return:.0f}, "
                   f"{s.env_steps} steps, {s.wall_time_s:.0f} s", flush=True)
 
-    result = train_ars(sim, iterations, seed=seed, config=config, target_return=target_return,
-                       time_budget_s=time_budget_s, progress=report)
+    best: list[Snapshot] = []
+    t0 = time.perf_counter()
+    stall_return = stall_fraction * target_return if target_return is not None else float("-inf")
+    for k in range(restarts + 1):
+        left = time_budget_s - (time.perf_counter() - t0)
+        if left <= 0:
+            break
+        result = train_ars(sim, iterations, seed=1000 * seed + k, config=config, target_return=target_return,
+                           time_budget_s=left, stall_iterations=stall_iterations if k < restarts else None,
+                           stall_return=stall_return, progress=report)
+        if not best or max(s.eval_return for s in result.snapshots) > max(s.eval_return for s in best):
+            best = result.snapshots
+        if max(s.eval_return for s in result.snapshots) >= stall_return:
+            break
     cache.parent.mkdir(parents=True, exist_ok=True)
-    save_snapshots(str(cache), result.snapshots)
-    return result.snapshots
+    save_snapshots(str(cache), best)
+    return best
 
 
 def select_snapshot(env: str, snapshots: list[Snapshot], kind: str, *, medium_target: float, action_noise: float,
@@ -107,7 +128,7 @@ def select_snapshot(env: str, snapshots: list[Snapshot], kind: str, *, medium_ta
 def generate_locomotion(out: str | Path, *, env: str = "hopper", kind: str = "medium", steps: int = 100_000,
                         max_episodes: int = 10_000, seed: int = 0, action_noise: float = 0.1,
                         medium_target: float = 45.0, policy_cache: str | Path | None = None,
-                        ars_iterations: int = 1000, ars_time_budget_s: float = 300.0,
+                        ars_iterations: int = 1000, ars_time_budget_s: float = 600.0,
                         ars_config: ARSConfig | None = None, resume: bool = True, overwrite: bool = False,
                         progress: bool = True) -> EpisodeStore:
     """Generate a ``kind`` dataset of about ``steps`` environment steps for ``env`` into ``out``.
@@ -134,9 +155,9 @@ def generate_locomotion(out: str | Path, *, env: str = "hopper", kind: str = "me
     sim = make_locomotion_env(env)
     replay: ARSResult | None = None
     if kind == "medium_replay":
-        replay = train_ars(sim, chosen.iteration + 1, seed=seed, config=cfg, record_rollouts=True)
+        replay = train_ars(sim, chosen.iteration + 1, seed=chosen.search_seed, config=cfg, record_rollouts=True)
         if not np.allclose(replay.snapshots[-1].policy.weights, chosen.policy.weights):
-            raise ValueError(f"re-running ARS with seed {seed} did not reproduce snapshot {chosen.iteration} of "
+            raise ValueError(f"re-running ARS with seed {chosen.search_seed} did not reproduce snapshot {chosen.iteration} of "
                              f"{cache}; delete the cache (it was made with other settings) and run again")
         n_episodes = len(replay.replay)
     else:
@@ -164,10 +185,11 @@ def generate_locomotion(out: str | Path, *, env: str = "hopper", kind: str = "me
                                             else f", Gaussian action noise std {action_noise}")),
         "kind": kind,
         "ars_config": vars(cfg),
+        "ars_search_seed": chosen.search_seed,
         "ars_snapshot_iteration": chosen.iteration,
         "ars_snapshot_eval_return": chosen.eval_return,
         "ars_snapshot_env_steps": chosen.env_steps,
-        "ars_search_wall_time_s": float(snapshots[-1].wall_time_s),
+        "ars_search_wall_time_s": float(snapshots[-1].wall_time_s),  # of the kept run
         "ars_iterations_run": len(snapshots),
         "ars_best_eval_return": float(max(s.eval_return for s in snapshots)),
         "behaviour_policy_normalized_score_estimate": chosen_score,
