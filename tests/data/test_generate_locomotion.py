@@ -89,3 +89,10 @@ def test_stalled_search_stops_and_is_restarted_with_the_next_seed(tmp_path):
     # Both runs stall (nothing reaches 3e8); the kept one is either seed 0 or 1 and is cached.
     assert snaps[0].search_seed in (0, 1) and (tmp_path / "c.npz").exists()
     assert load_snapshots(str(tmp_path / "c.npz"))[0].search_seed == snaps[0].search_seed
+
+
+def test_reference_returns_agree_with_the_evaluation_scores():
+    from dmzoo.envs.scores import D4RL_REFERENCE_SCORES
+
+    for env, refs in D4RL_REF_RETURNS.items():
+        assert D4RL_REFERENCE_SCORES[env] == refs
