@@ -79,6 +79,20 @@ def jsonable(value: Any) -> Any:
     return value
 
 
+def _array_hasher(key: str, dtype: np.dtype, step_shape: tuple[int, ...]) -> Any:
+    h = hashlib.sha256()
+    h.update(f"{key}|{dtype.str}|{tuple(int(d) for d in step_shape)}".encode())
+    return h
+
+
+def _digest(hashers: Mapping[str, Any]) -> dict[str, Any]:
+    per_key = {k: hashers[k].hexdigest() for k in sorted(hashers)}
+    total = hashlib.sha256()
+    for k in sorted(per_key):
+        total.update(per_key[k].encode())
+    return {"algorithm": "sha256", "total": total.hexdigest(), "arrays": per_key}
+
+
 def _chunk_length(step_shape: tuple[int, ...], dtype: np.dtype, chunk_bytes: int) -> int:
     step_bytes = max(1, int(np.prod(step_shape, dtype=np.int64)) * dtype.itemsize)
     return max(1, chunk_bytes // step_bytes)
@@ -151,6 +165,8 @@ class EpisodeStore:
         self._card: dict[str, Any] | None = None
         self._closed = False
         self._ends_cache: np.ndarray | None = None
+        # Running per-key hashes of appended rows (None: unknown, recomputed from the store at close).
+        self._hashers: dict[str, Any] | None = {} if writable else None
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -183,6 +199,7 @@ class EpisodeStore:
             store = cls(group, tmp, writable=True, final_path=path, overwrite=overwrite, chunk_bytes=chunk_bytes,
                         keep_partial_on_error=keep_partial_on_error)
             store._repair_partial()
+            store._hashers = None  # rows written by the interrupted run were not hashed here
             if user_attrs:
                 group.attrs.update(user_attrs)
             store._card = group.attrs.get("card")
@@ -305,24 +322,25 @@ class EpisodeStore:
         return {k: np.asarray(arrays[k][:]) for k in wanted}
 
     def checksum(self) -> dict[str, Any]:
-        """SHA-256 of every array's decoded contents (independent of chunking and compression)."""
-        per_key: dict[str, str] = {}
-        total = hashlib.sha256()
+        """SHA-256 of every array's decoded contents (independent of chunking and compression).
+
+        Each array hashes ``key|dtype|per-step shape`` followed by its rows in order, so a writer
+        can hash rows as it appends them and get the same digest as reading the store back.
+        """
+        hashers: dict[str, Any] = {}
         arrays = dict(self._data_arrays())
         arrays["meta/episode_ends"] = self._group["meta/episode_ends"]
         for key in sorted(arrays):
             arr = arrays[key]
-            h = hashlib.sha256()
-            h.update(f"{key}|{arr.dtype.str}|{tuple(arr.shape)}".encode())
+            h = _array_hasher(key, np.dtype(arr.dtype), tuple(arr.shape[1:]))
             rows = int(arr.shape[0]) if arr.ndim else 0
             row_bytes = max(1, int(np.prod(arr.shape[1:], dtype=np.int64)) * arr.dtype.itemsize)
             # Read whole chunks, ~16 MiB at a time, so hashing a large image array stays cheap in memory.
             step = max(arr.chunks[0], (16 * (1 << 20) // row_bytes) // arr.chunks[0] * arr.chunks[0]) if rows else 1
             for start in range(0, rows, step):
                 h.update(np.ascontiguousarray(arr[start:start + step]).tobytes())
-            per_key[key] = h.hexdigest()
-            total.update(per_key[key].encode())
-        return {"algorithm": "sha256", "total": total.hexdigest(), "arrays": per_key}
+            hashers[key] = h
+        return _digest(hashers)
 
     def validate(self, verify: bool = False) -> None:
         """Raise ``ValueError`` unless the store is structurally consistent (see :meth:`open`)."""
@@ -455,8 +473,13 @@ class EpisodeStore:
             first_index = int(ends_arr.shape[0])
             for k, arr in arrays.items():
                 a = zarrays[k]
+                rows = np.ascontiguousarray(arr.astype(a.dtype, copy=False))
                 a.resize((start + total,) + tuple(a.shape[1:]))
-                a[start:start + total] = arr.astype(a.dtype, copy=False)
+                a[start:start + total] = rows
+                if self._hashers is not None:
+                    if k not in self._hashers:
+                        self._hashers[k] = _array_hasher(k, np.dtype(a.dtype), tuple(a.shape[1:]))
+                    self._hashers[k].update(rows.tobytes())
             new_ends = start + np.cumsum(lengths)
             ends_arr.resize((first_index + lengths.shape[0],))
             ends_arr[first_index:] = new_ends
@@ -480,8 +503,16 @@ class EpisodeStore:
             return
         if self.num_episodes == 0:
             raise ValueError(f"store {self._final_path} has no episodes; refusing to finish an empty store")
+        if self._hashers is not None and set(self._hashers) == set(self._data_arrays()):
+            hashers = dict(self._hashers)
+            ends = self.episode_ends
+            hashers["meta/episode_ends"] = _array_hasher("meta/episode_ends", np.dtype(np.int64), ())
+            hashers["meta/episode_ends"].update(np.ascontiguousarray(ends).tobytes())
+            checksum = _digest(hashers)
+        else:
+            checksum = self.checksum()
         self._group.attrs.update({"num_episodes": self.num_episodes, "num_steps": self.num_steps,
-                                  "checksum": self.checksum()})
+                                  "checksum": checksum})
         card = self.card
         _write_text_atomic(self.path / CARD_JSON, json.dumps(card, indent=2, sort_keys=True) + "\n")
         _write_text_atomic(self.path / CARD_MARKDOWN, render_card_markdown(self._final_path.name, self.attrs, card))
