@@ -1,8 +1,13 @@
 """gymnasium-robotics tasks: PointMaze (D4RL maze2d), AntMaze and FrankaKitchen.
 
-Observations are flattened to one array so every low-dim model sees the same layout as the
-D4RL / Minari datasets: mazes give ``[observation, desired_goal]`` (the goal is part of the
-observation, as in D4RL's maze2d and antmaze), kitchen gives its 59-d robot + object state.
+Observations are flattened to one array so every low-dim model sees one vector:
+
+* PointMaze: ``[observation (x, y, vx, vy), desired_goal]`` (6);
+* AntMaze: ``[achieved_goal (x, y), observation (27), desired_goal]`` (31): the first 29 entries are
+  D4RL antmaze's observation (torso position then the rest of qpos and qvel; contact forces, which
+  Ant-v5 adds by default, are left out as in D4RL), followed by the goal, which gymnasium-robotics
+  draws per episode where D4RL kept it fixed;
+* FrankaKitchen: its 59-d robot + object state.
 
 * PointMaze keeps gymnasium-robotics' continuing task with a sparse reward (1 per step at the
   goal), which is D4RL maze2d's reward, so the D4RL maze2d references normalise the return.
@@ -26,7 +31,7 @@ from dmzoo.envs.scores import d4rl_metric_score, d4rl_return_score
 
 
 class FlattenGoalObservation(gym.ObservationWrapper):
-    """``{"observation", "desired_goal", ...}`` -> ``concat(observation, desired_goal)``."""
+    """A goal-env dict observation -> the concatenation of ``keys`` in that order."""
 
     def __init__(self, env: gym.Env, keys: tuple[str, ...] = ("observation", "desired_goal")) -> None:
         super().__init__(env)
@@ -76,10 +81,13 @@ for _size, (_map, _point_steps, _ant_steps) in MAZES.items():
         Task(
             name=f"antmaze-{_size}",
             factory=functools.partial(
-                _make_robotics, f"AntMaze_{_map}-v5", {"continuing_task": False}, ("observation", "desired_goal")
+                _make_robotics,
+                f"AntMaze_{_map}-v5",
+                {"continuing_task": False, "include_cfrc_ext_in_observation": False},
+                ("achieved_goal", "observation", "desired_goal"),
             ),
             max_episode_steps=_ant_steps,
-            shape_meta={"obs": {"obs": {"shape": [107], "type": "low_dim"}}, "action": {"shape": [8]}},
+            shape_meta={"obs": {"obs": {"shape": [31], "type": "low_dim"}}, "action": {"shape": [8]}},
             dataset=f"antmaze-{_size}-play" if _size != "umaze" else "antmaze-umaze",
             score=d4rl_return_score(f"antmaze-{_size}"),
             score_name=f"D4RL-normalised return (antmaze-{_size}: 100 * success)",
