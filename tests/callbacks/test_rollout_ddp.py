@@ -14,14 +14,14 @@ from toy_tasks import TOY_TASK, ScriptedAgent, register_toy  # noqa: E402
 
 from dmzoo.envs.evaluate import evaluate  # noqa: E402
 
-HERE = Path(__file__).parent
+WORKER = Path(__file__).resolve().parents[1] / "envs" / "ddp_rollout_worker.py"
 
 
 @pytest.mark.slow  # ~25 s: Lightning starts two processes
 def test_callback_under_ddp_matches_single_process(tmp_path):
     out = tmp_path / "rollout"
     proc = subprocess.run(
-        [sys.executable, str(HERE / "ddp_rollout_worker.py"), str(out)], capture_output=True, text=True, timeout=300
+        [sys.executable, str(WORKER), str(out)], capture_output=True, text=True, timeout=300
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     register_toy()

@@ -1,4 +1,4 @@
-"""Fits a tiny module with RolloutEvaluation under Lightning's ddp_fork (2 CPU processes, gloo).
+"""Used by tests/callbacks/test_rollout_ddp.py: fits a tiny module with RolloutEvaluation under Lightning's ddp_fork (2 CPU processes, gloo).
 
 Usage: python ddp_rollout_worker.py OUT_PREFIX. Each rank writes OUT_PREFIX.rank{r} (JSON).
 """
@@ -13,7 +13,7 @@ import lightning.pytorch as pl
 import torch
 from torch import nn
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "envs"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 from toy_tasks import TOY_TASK, ScriptedAgent, register_toy  # noqa: E402
 
 from dmzoo.callbacks.rollout import RolloutEvaluation  # noqa: E402
