@@ -132,3 +132,18 @@ def test_relabelled_store_equals_a_fresh_run(tmp_path):
     assert relabelled.card["return_mean"] == pytest.approx(state.card["return_mean"])
     with pytest.raises(ValueError, match="obs_type"):
         relabel_pusht(tmp_path / "s.zarr", tmp_path / "x.zarr", obs_type="pixels")
+
+
+def test_images_rendered_from_stored_states_match_the_simulator(tmp_path):
+    from dmzoo.data.generate.pusht import relabel_pusht
+
+    fresh = generate_pusht(tmp_path / "i.zarr", episodes=1, seed=9, obs_type="keypoints", image=True, max_steps=12,
+                           progress=False)
+    generate_pusht(tmp_path / "s.zarr", episodes=1, seed=9, obs_type="state", max_steps=12, progress=False)
+    rendered = relabel_pusht(tmp_path / "s.zarr", tmp_path / "r.zarr", obs_type="keypoints", image=True,
+                             progress=False)
+    a, b = fresh.episode(0)["img"].astype(np.int16), rendered.episode(0)["img"].astype(np.int16)
+    assert a.shape == b.shape == (12, 96, 96, 3)
+    # Measured: identical; a sub-pixel shift from the float32-rounded stored state would be tolerated.
+    assert np.abs(a - b).mean() < 0.05
+    assert rendered.card["dataset"] == "pusht_keypoints_image"

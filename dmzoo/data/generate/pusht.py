@@ -148,13 +148,27 @@ def generate_pusht(out: str | Path, episodes: int = 200, *, seed: int = 0, obs_t
         env.close()  # type: ignore[attr-defined]
 
 
-def relabel_pusht(source: str | Path, out: str | Path, *, obs_type: ObsType, overwrite: bool = False,
-                  progress: bool = True) -> EpisodeStore:
+def render_state_image(env: object, state: np.ndarray) -> np.ndarray:
+    """gym-pusht's 96 px observation image of a 5-dim state (agent xy, block xy, block angle)."""
+    u = env.unwrapped  # type: ignore[attr-defined]
+    u.agent.position = (float(state[0]), float(state[1]))
+    # Angle before position: pymunk rotates about the centre of gravity, not the body origin.
+    u.block.angle = float(state[4])
+    u.block.position = (float(state[2]), float(state[3]))
+    # Drawing uses the shapes' cached world positions, refreshed by re-indexing (or a physics step).
+    u.space.reindex_shapes_for_body(u.block)
+    u.space.reindex_shapes_for_body(u.agent)
+    return np.asarray(u._render(visualize=False), dtype=np.uint8)
+
+
+def relabel_pusht(source: str | Path, out: str | Path, *, obs_type: ObsType, image: bool = False,
+                  overwrite: bool = False, progress: bool = True) -> EpisodeStore:
     """Write the episodes of a generated PushT store again with another observation variant.
 
     The expert and simulator are deterministic, so this gives the store a fresh run with
     ``obs_type`` would give, in seconds instead of the planner's minutes: ``obs`` and ``keypoint``
-    are recomputed from the stored ``state``; everything else is copied.
+    are recomputed from the stored ``state``, and with ``image=True`` the 96 px ``img`` is
+    rendered from it; everything else is copied.
     """
     if obs_type not in ("state", "keypoints"):
         raise ValueError(f"obs_type must be 'state' or 'keypoints', got {obs_type!r}")
@@ -163,10 +177,16 @@ def relabel_pusht(source: str | Path, out: str | Path, *, obs_type: ObsType, ove
     if missing:
         raise ValueError(f"{source} is not a generated PushT store: it lacks keys {sorted(missing)}")
     local = local_keypoints()
+    render_env = None
+    if image:
+        render_env = _make_env(False)
+        render_env.reset(seed=0)  # type: ignore[attr-defined]
 
     def make(i: int) -> Episode:
         ep = src.episode(i)
         state = ep["state"].astype(np.float64)
+        if render_env is not None:
+            ep["img"] = np.stack([render_state_image(render_env, s) for s in state])
         keypoint = np.stack([block_keypoints(s[2:5], local) for s in state])
         ep["keypoint"] = keypoint.astype(np.float32)
         ep["obs"] = (state if obs_type == "state" else
@@ -176,7 +196,7 @@ def relabel_pusht(source: str | Path, out: str | Path, *, obs_type: ObsType, ove
     keep = ("policy", "env_id", "action_description", "success_definition", "seed", "max_steps")
     card = {k: v for k, v in src.card.items() if k in keep}
     card.update({
-        "dataset": f"pusht_{obs_type}" + ("_image" if "img" in src.keys else ""),
+        "dataset": f"pusht_{obs_type}" + ("_image" if image or "img" in src.keys else ""),
         "obs_type": obs_type,
         "obs_description": ("gym-pusht state [agent_x, agent_y, block_x, block_y, block_angle]" if obs_type == "state"
                             else "9 block keypoints (x, y) then agent (x, y); 20 dims"),

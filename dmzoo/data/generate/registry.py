@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="episodes (locomotion: maximum episodes; use --steps for the step budget)")
     parser.add_argument("--steps", type=int, default=None, help="locomotion only: number of environment steps")
     parser.add_argument("--from-store", type=Path, default=None,
-                        help="pusht_state / pusht_keypoints only: re-label the episodes of an existing generated "
+                        help="pusht datasets only: re-label the episodes of an existing generated "
                              "PushT store with this observation variant instead of running the expert again")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--overwrite", action="store_true", help="replace an existing store")
@@ -109,15 +109,16 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         kw["steps"] = args.steps
     if args.from_store is not None:
-        if args.name not in ("pusht_state", "pusht_keypoints"):
-            print(f"error: --from-store applies to pusht_state and pusht_keypoints, not {args.name!r}", file=sys.stderr)
+        if args.name not in ("pusht_state", "pusht_keypoints", "pusht_image"):
+            print(f"error: --from-store applies to the pusht datasets, not {args.name!r}", file=sys.stderr)
             return 2
         from dmzoo.data.generate.pusht import relabel_pusht
 
         out = args.out / f"{args.name}.zarr"
         args.out.mkdir(parents=True, exist_ok=True)
         try:
-            store = relabel_pusht(args.from_store, out, obs_type=args.name.split("_")[1],  # type: ignore[arg-type]
+            obs_type = "keypoints" if args.name == "pusht_image" else args.name.split("_")[1]
+            store = relabel_pusht(args.from_store, out, obs_type=obs_type, image=args.name == "pusht_image",  # type: ignore[arg-type]
                                   overwrite=args.overwrite, progress=not args.no_progress)
         except (ValueError, FileExistsError, FileNotFoundError) as err:
             print(f"error: {err}", file=sys.stderr)
