@@ -23,13 +23,15 @@ class EpisodeVideo(gym.Wrapper):
     The wrapped env must render ``rgb_array`` frames.
     """
 
-    def __init__(self, env: gym.Env, directory: str | os.PathLike[str], prefix: str = "episode", max_episodes: int = 1, fps: int = 10, fmt: str = "gif") -> None:
+    def __init__(self, env: gym.Env, directory: str | os.PathLike[str], prefix: str = "episode", max_episodes: int = 1, fps: int | None = None, fmt: str = "gif") -> None:
         super().__init__(env)
         if fmt not in ("gif", "mp4"):
             raise ValueError(f"video format must be 'gif' or 'mp4', got {fmt!r}")
         if env.render_mode != "rgb_array":
             raise ValueError(f"EpisodeVideo needs an env with render_mode='rgb_array', got {env.render_mode!r}")
         self.directory = Path(directory)
+        # default to the env's own control rate, so the video plays in real time
+        fps = fps if fps is not None else env.metadata.get("render_fps") or 10
         self.prefix, self.max_episodes, self.fps, self.fmt = prefix, int(max_episodes), int(fps), fmt
         self.saved: list[Path] = []
         self._frames: list[np.ndarray] | None = None

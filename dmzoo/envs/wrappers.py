@@ -138,13 +138,17 @@ class UnnormalizeAction(gym.ActionWrapper):
         return np.asarray(self.unnormalize(np.asarray(action)), dtype=self.env.action_space.dtype)
 
 
-def numpy_fn(fn: Callable[[Any], Any]) -> Callable[[np.ndarray], np.ndarray]:
-    """Wrap a torch function (a normaliser's method) so it takes and returns numpy arrays."""
+def numpy_fn(fn: Callable[[Any], Any], device: Any = "cpu") -> Callable[[np.ndarray], np.ndarray]:
+    """Wrap a torch function (a normaliser's method) so it takes and returns numpy arrays.
+
+    ``device`` is where the function's tensors live (a model's normaliser on the GPU needs its
+    inputs there too).
+    """
     import torch
 
     def wrapped(x: np.ndarray) -> np.ndarray:
         with torch.no_grad():
-            out = fn(torch.as_tensor(np.asarray(x), dtype=torch.float32))
+            out = fn(torch.as_tensor(np.asarray(x), dtype=torch.float32, device=device))
         return out.detach().cpu().numpy() if isinstance(out, torch.Tensor) else np.asarray(out)
 
     return wrapped
