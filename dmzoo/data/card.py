@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -43,3 +45,39 @@ def key_statistics(array: np.ndarray) -> dict[str, Any]:
     values = flat.astype(np.float64)
     return {"mean": values.mean(0).tolist(), "std": values.std(0).tolist(),
             "min": values.min(0).tolist(), "max": values.max(0).tolist()}
+
+
+def jsonable(value: Any) -> Any:
+    """Convert numpy scalars/arrays and tuples inside ``value`` into plain JSON types."""
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return float(value)
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def render_card_markdown(name: str, attrs: Mapping[str, Any], card: Mapping[str, Any]) -> str:
+    """A short human-readable data card: provenance first, then the card's fields."""
+    lines = [f"# Dataset card: {name}", ""]
+    for key in ("source", "env_id", "command", "created", "num_episodes", "num_steps"):
+        if key in attrs:
+            lines.append(f"- **{key}**: {attrs[key]}")
+    if attrs.get("keys"):
+        lines += ["", "## Keys", "", "| key | per-step shape | dtype |", "|---|---|---|"]
+        for k, spec in sorted(attrs["keys"].items()):
+            lines.append(f"| {k} | {tuple(spec['shape'])} | {spec['dtype']} |")
+    if card:
+        lines += ["", "## Card", "", "```json", json.dumps(card, indent=2, sort_keys=True), "```"]
+    if attrs.get("checksum"):
+        lines += ["", f"checksum (sha256 of decoded arrays): `{attrs['checksum']['total']}`"]
+    return "\n".join(lines) + "\n"

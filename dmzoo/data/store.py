@@ -40,12 +40,12 @@ from typing import Any
 import numpy as np
 import zarr
 
+from dmzoo.data.card import jsonable, render_card_markdown
+from dmzoo.data.schema import CANONICAL_KEYS, validate_episode
+
+__all__ = ["CANONICAL_KEYS", "EpisodeStore", "partial_path", "validate_episode"]
+
 FORMAT_VERSION = 1
-CANONICAL_KEYS = ("obs", "action", "reward", "terminal", "truncated")
-# Keys whose layout every writer must respect (the samplers rely on it).
-_BOOL_KEYS = ("terminal", "truncated")
-_VECTOR_KEYS = ("obs", "action", "next_obs")
-_SCALAR_KEYS = ("reward",)
 _RESERVED_ATTRS = ("dmzoo_format", "num_episodes", "num_steps", "keys", "checksum", "card", "created")
 # ~1 MiB of raw data per chunk: big enough for fast sequential reads, small enough for random
 # window access of images through the chunk cache.
@@ -58,25 +58,6 @@ def partial_path(path: str | os.PathLike) -> Path:
     """The temporary sibling a store is written to before it is renamed onto ``path``."""
     path = Path(path)
     return path.with_name(f".{path.name}.partial")
-
-
-def jsonable(value: Any) -> Any:
-    """Convert numpy scalars/arrays and tuples inside ``value`` into plain JSON types."""
-    if isinstance(value, Mapping):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
-    if isinstance(value, np.bool_):
-        return bool(value)
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.floating):
-        return float(value)
-    if isinstance(value, Path):
-        return str(value)
-    return value
 
 
 def _array_hasher(key: str, dtype: np.dtype, step_shape: tuple[int, ...]) -> Any:
@@ -102,49 +83,6 @@ def _compressor(dtype: np.dtype) -> zarr.codecs.BloscCodec:
     # Bit-shuffle helps floats and bools; byte-shuffle is better for uint8 images.
     shuffle = "shuffle" if dtype.itemsize == 1 and dtype.kind == "u" else "bitshuffle"
     return zarr.codecs.BloscCodec(cname="zstd", clevel=3, shuffle=shuffle)
-
-
-def validate_episode(episode: Mapping[str, Any]) -> tuple[dict[str, np.ndarray], int]:
-    """Check one episode dict and return it as numpy arrays with its length.
-
-    Raises ``ValueError`` for empty episodes, arrays of different lengths, object/string dtypes,
-    NaN/inf in float arrays and canonical keys with the wrong rank or dtype.
-    """
-    if not isinstance(episode, Mapping) or not episode:
-        raise ValueError(f"an episode must be a non-empty mapping of key -> array, got {type(episode).__name__}")
-    arrays: dict[str, np.ndarray] = {}
-    lengths: dict[str, int] = {}
-    for key, value in episode.items():
-        if not isinstance(key, str) or not key or key.startswith("/") or key.endswith("/") or "//" in key:
-            raise ValueError(f"episode key {key!r} is not a valid name (expected e.g. 'obs' or 'info/success')")
-        arr = np.asarray(value)
-        if arr.dtype.kind not in "biuf":
-            raise ValueError(f"episode key {key!r} has dtype {arr.dtype}; expected bool, integer or float")
-        if arr.ndim == 0:
-            raise ValueError(f"episode key {key!r} is a scalar; expected an array with a leading time axis")
-        if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
-            raise ValueError(f"episode key {key!r} contains NaN or inf values")
-        if key in _BOOL_KEYS:
-            if arr.dtype != np.bool_:
-                if arr.dtype.kind in "iuf" and np.all((arr == 0) | (arr == 1)):
-                    arr = arr.astype(np.bool_)
-                else:
-                    raise ValueError(f"episode key {key!r} must be bool (or 0/1), got dtype {arr.dtype}")
-            if arr.ndim != 1:
-                raise ValueError(f"episode key {key!r} must have shape (T,), got {arr.shape}")
-        if key in _SCALAR_KEYS and arr.ndim != 1:
-            raise ValueError(f"episode key {key!r} must have shape (T,), got {arr.shape}")
-        if key in _VECTOR_KEYS and arr.ndim != 2:
-            raise ValueError(f"episode key {key!r} must have shape (T, dim), got {arr.shape}")
-        arrays[key] = arr
-        lengths[key] = arr.shape[0]
-    distinct = set(lengths.values())
-    if len(distinct) != 1:
-        raise ValueError(f"episode arrays have different lengths: {lengths}")
-    length = distinct.pop()
-    if length == 0:
-        raise ValueError("episode is empty (length 0); every episode needs at least one step")
-    return arrays, length
 
 
 class EpisodeStore:
@@ -564,21 +502,3 @@ def _write_text_atomic(path: Path, text: str) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
-
-
-def render_card_markdown(name: str, attrs: Mapping[str, Any], card: Mapping[str, Any]) -> str:
-    """A short human-readable data card: provenance first, then the card's fields."""
-    lines = [f"# Dataset card: {name}", ""]
-    for key in ("source", "env_id", "command", "created", "num_episodes", "num_steps"):
-        if key in attrs:
-            lines.append(f"- **{key}**: {attrs[key]}")
-    if attrs.get("keys"):
-        lines += ["", "## Keys", "", "| key | per-step shape | dtype |", "|---|---|---|"]
-        for k, spec in sorted(attrs["keys"].items()):
-            lines.append(f"| {k} | {tuple(spec['shape'])} | {spec['dtype']} |")
-    if card:
-        lines += ["", "## Card", "", "```json", json.dumps(card, indent=2, sort_keys=True), "```"]
-    if attrs.get("checksum"):
-        lines += ["", f"checksum (sha256 of decoded arrays): `{attrs['checksum']['total']}`"]
-    return "\n".join(lines) + "\n"
-
