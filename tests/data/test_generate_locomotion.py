@@ -84,7 +84,7 @@ def test_stalled_search_stops_and_is_restarted_with_the_next_seed(tmp_path):
     env = make_locomotion_env("hopper")
     stalled = train_ars(env, 50, seed=0, config=TINY, stall_iterations=2, stall_return=1e9)
     assert len(stalled.snapshots) == 2
-    snaps = train_or_load_policies("hopper", tmp_path / "c.npz", seed=0, iterations=3, time_budget_s=600,
+    snaps = train_or_load_policies("hopper", tmp_path / "c.npz", seed=0, iterations=3, cpu_budget_s=600,
                                    target_return=1e9, config=TINY, restarts=1, stall_iterations=2, progress=False)
     # Both runs stall (nothing reaches 3e8); the kept one is either seed 0 or 1 and is cached.
     assert snaps[0].search_seed in (0, 1) and (tmp_path / "c.npz").exists()

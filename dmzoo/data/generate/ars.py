@@ -120,7 +120,7 @@ class Snapshot:
     policy: LinearPolicy
     eval_return: float
     env_steps: int
-    wall_time_s: float
+    cpu_time_s: float  # process CPU time since the search started (independent of machine load)
     search_seed: int = 0  # the seed of the ARS run that made it (re-running it reproduces the snapshot)
 
 
@@ -145,13 +145,13 @@ class ARSResult:
 
 def train_ars(env: object, iterations: int, *, seed: int = 0, config: ARSConfig | None = None,
               record_rollouts: bool = False, target_return: float | None = None,
-              time_budget_s: float | None = None, stall_iterations: int | None = None,
+              cpu_budget_s: float | None = None, stall_iterations: int | None = None,
               stall_return: float = float("inf"),
               progress: Callable[[Snapshot], None] | None = None) -> ARSResult:
     """Run ARS on an unwrapped MuJoCo env for up to ``iterations`` iterations.
 
-    Stops early once a snapshot's evaluation reaches ``target_return``, after ``time_budget_s``
-    seconds, or when no evaluation has reached ``stall_return`` after ``stall_iterations``
+    Stops early once a snapshot's evaluation reaches ``target_return``, after ``cpu_budget_s``
+    seconds of process CPU time (not wall time, so a loaded machine gets the same search), or when no evaluation has reached ``stall_return`` after ``stall_iterations``
     iterations (a search stuck in a local optimum, worth restarting with another seed). Deterministic for a given ``seed`` (MuJoCo is deterministic), so a second run with
     ``record_rollouts=True`` reproduces the same snapshots while keeping every search rollout.
     """
@@ -164,7 +164,7 @@ def train_ars(env: object, iterations: int, *, seed: int = 0, config: ARSConfig 
     weights = np.zeros((act_dim, obs_dim))
     stats = RunningStat(obs_dim)
     result = ARSResult()
-    env_steps, t0 = 0, time.perf_counter()
+    env_steps, t0 = 0, time.process_time()
     episode_seed = seed * 1_000_003
     for it in range(iterations):
         mean, std = stats.mean.copy(), stats.std.copy()
@@ -188,13 +188,13 @@ def train_ars(env: object, iterations: int, *, seed: int = 0, config: ARSConfig 
         # Evaluate the updated policy with the statistics it will be frozen with.
         policy = LinearPolicy(weights.copy(), stats.mean.copy(), stats.std.copy())
         evals = [rollout(env, policy, 10_000_000 + it * 100 + e, cfg.horizon).ret for e in range(cfg.eval_episodes)]
-        snap = Snapshot(it, policy, float(np.mean(evals)), env_steps, time.perf_counter() - t0, seed)
+        snap = Snapshot(it, policy, float(np.mean(evals)), env_steps, time.process_time() - t0, seed)
         result.snapshots.append(snap)
         if progress is not None:
             progress(snap)
         if target_return is not None and snap.eval_return >= target_return:
             break
-        if time_budget_s is not None and snap.wall_time_s >= time_budget_s:
+        if cpu_budget_s is not None and snap.cpu_time_s >= cpu_budget_s:
             break
         if (stall_iterations is not None and it + 1 >= stall_iterations
                 and max(s.eval_return for s in result.snapshots) < stall_return):
@@ -210,7 +210,7 @@ def save_snapshots(path: str, snapshots: list[Snapshot]) -> None:
         "iteration": np.array([s.iteration for s in snapshots]),
         "eval_return": np.array([s.eval_return for s in snapshots]),
         "env_steps": np.array([s.env_steps for s in snapshots]),
-        "wall_time_s": np.array([s.wall_time_s for s in snapshots]),
+        "cpu_time_s": np.array([s.cpu_time_s for s in snapshots]),
         "weights": np.stack([s.policy.weights for s in snapshots]),
         "obs_mean": np.stack([s.policy.obs_mean for s in snapshots]),
         "obs_std": np.stack([s.policy.obs_std for s in snapshots]),
@@ -225,6 +225,6 @@ def load_snapshots(path: str) -> list[Snapshot]:
     """Read snapshots written by :func:`save_snapshots`."""
     with np.load(path, allow_pickle=False) as z:
         return [Snapshot(int(z["iteration"][i]), LinearPolicy(z["weights"][i], z["obs_mean"][i], z["obs_std"][i]),
-                         float(z["eval_return"][i]), int(z["env_steps"][i]), float(z["wall_time_s"][i]),
+                         float(z["eval_return"][i]), int(z["env_steps"][i]), float(z["cpu_time_s"][i]),
                          int(z["search_seed"][i]))
                 for i in range(len(z["iteration"]))]

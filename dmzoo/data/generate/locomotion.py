@@ -54,7 +54,7 @@ def make_locomotion_env(env: str) -> object:
     return gym.make(ENV_IDS[env]).unwrapped
 
 
-def train_or_load_policies(env: str, cache: Path, *, seed: int, iterations: int, time_budget_s: float,
+def train_or_load_policies(env: str, cache: Path, *, seed: int, iterations: int, cpu_budget_s: float,
                            target_return: float | None, config: ARSConfig, restarts: int = 4,
                            stall_iterations: int = 80, stall_fraction: float = 0.3,
                            progress: bool = True) -> list[Snapshot]:
@@ -63,7 +63,7 @@ def train_or_load_policies(env: str, cache: Path, *, seed: int, iterations: int,
     A linear-policy search sometimes settles in a local optimum (Hopper standing, then falling,
     for hundreds of iterations); a run whose evaluation has not reached ``stall_fraction`` of
     ``target_return`` after ``stall_iterations`` iterations is restarted with the next seed
-    (``1000 * seed + k``), up to ``restarts`` times within ``time_budget_s``. The run with the best
+    (``1000 * seed + k``), up to ``restarts`` times within ``cpu_budget_s`` of CPU time. The run with the best
     snapshot is kept.
     """
     if cache.exists():
@@ -73,17 +73,17 @@ def train_or_load_policies(env: str, cache: Path, *, seed: int, iterations: int,
     def report(s: Snapshot) -> None:
         if progress and s.iteration % 10 == 0:
             print(f"ars[{env}] seed {s.search_seed} iteration {s.iteration}: eval return {s.eval_return:.0f}, "
-                  f"{s.env_steps} steps, {s.wall_time_s:.0f} s", flush=True)
+                  f"{s.env_steps} steps, {s.cpu_time_s:.0f} s CPU", flush=True)
 
     best: list[Snapshot] = []
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     stall_return = stall_fraction * target_return if target_return is not None else float("-inf")
     for k in range(restarts + 1):
-        left = time_budget_s - (time.perf_counter() - t0)
+        left = cpu_budget_s - (time.process_time() - t0)
         if left <= 0:
             break
         result = train_ars(sim, iterations, seed=1000 * seed + k, config=config, target_return=target_return,
-                           time_budget_s=left, stall_iterations=stall_iterations if k < restarts else None,
+                           cpu_budget_s=left, stall_iterations=stall_iterations if k < restarts else None,
                            stall_return=stall_return, progress=report)
         if not best or max(s.eval_return for s in result.snapshots) > max(s.eval_return for s in best):
             best = result.snapshots
@@ -128,7 +128,7 @@ def select_snapshot(env: str, snapshots: list[Snapshot], kind: str, *, medium_ta
 def generate_locomotion(out: str | Path, *, env: str = "hopper", kind: str = "medium", steps: int = 100_000,
                         max_episodes: int = 10_000, seed: int = 0, action_noise: float = 0.1,
                         medium_target: float = 45.0, policy_cache: str | Path | None = None,
-                        ars_iterations: int = 1000, ars_time_budget_s: float = 600.0,
+                        ars_iterations: int = 1000, ars_cpu_budget_s: float = 400.0,
                         ars_config: ARSConfig | None = None, resume: bool = True, overwrite: bool = False,
                         progress: bool = True) -> EpisodeStore:
     """Generate a ``kind`` dataset of about ``steps`` environment steps for ``env`` into ``out``.
@@ -146,7 +146,7 @@ def generate_locomotion(out: str | Path, *, env: str = "hopper", kind: str = "me
     lo, hi = D4RL_REF_RETURNS.get(env, (0.0, 1.0))
     # Expert-level snapshot: stop searching once the policy reaches D4RL's expert return.
     snapshots = train_or_load_policies(env, cache, seed=seed, iterations=ars_iterations,
-                                       time_budget_s=ars_time_budget_s, target_return=hi, config=cfg,
+                                       cpu_budget_s=ars_cpu_budget_s, target_return=hi, config=cfg,
                                        progress=progress)
     chosen, chosen_score = select_snapshot(env, snapshots, "expert" if kind == "expert" else "medium",
                                            medium_target=medium_target, action_noise=action_noise, seed=seed,
@@ -189,7 +189,7 @@ def generate_locomotion(out: str | Path, *, env: str = "hopper", kind: str = "me
         "ars_snapshot_iteration": chosen.iteration,
         "ars_snapshot_eval_return": chosen.eval_return,
         "ars_snapshot_env_steps": chosen.env_steps,
-        "ars_search_wall_time_s": float(snapshots[-1].wall_time_s),  # of the kept run
+        "ars_search_cpu_time_s": float(snapshots[-1].cpu_time_s),  # of the kept run
         "ars_iterations_run": len(snapshots),
         "ars_best_eval_return": float(max(s.eval_return for s in snapshots)),
         "behaviour_policy_normalized_score_estimate": chosen_score,
