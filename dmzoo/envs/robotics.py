@@ -11,6 +11,8 @@ Observations are flattened to one array so every low-dim model sees one vector:
 
 * PointMaze keeps gymnasium-robotics' continuing task with a sparse reward (1 per step at the
   goal), which is D4RL maze2d's reward, so the D4RL maze2d references normalise the return.
+  gymnasium-robotics draws the start and goal cells per episode where D4RL fixed the goal, so the
+  normalised score compares with D4RL's tables only approximately; success is exact.
 * AntMaze ends the episode at the goal (``continuing_task=False``), so the return is success (0/1)
   and D4RL's antmaze normalisation is 100 * success.
 * FrankaKitchen is scored by sub-tasks completed out of four (D4RL's kitchen normalisation:

@@ -91,3 +91,23 @@ def test_image_task_with_history_and_chunks():
 def test_unknown_task_lists_the_registered_ones():
     with pytest.raises(ValueError, match="hopper"):
         get_task("hoppper")
+
+
+def test_image_rendering_turns_off_msaa_shadows_and_reflections():
+    task = get_task("lift-image")
+    ok, why = task.available()
+    if not ok:
+        pytest.skip(why)
+    import mujoco
+
+    env = task.make_env(max_episode_steps=2)
+    try:
+        sim = env.unwrapped._env.sim
+        ctx = sim._render_context_offscreen
+        assert sim.model.vis.quality.offsamples == 0
+        assert ctx.scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] == 0
+        assert ctx.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] == 0
+        obs, _ = env.reset(seed=0)
+        assert obs["agentview_image"].std() > 0  # it still renders a scene, not a blank frame
+    finally:
+        env.close()
