@@ -157,13 +157,23 @@ class EpochBatchSampler(torch.utils.data.Sampler):
     torch's ``BatchSampler`` builds a Python list of ints per batch, which costs about as much as
     gathering the batch itself; slicing a numpy permutation does not. Epoch ``e`` is shuffled with
     ``default_rng([seed, e])``, so a run is reproducible and every epoch differs.
+
+    ``source`` is the dataset size, or a sampler whose indices are batched instead. The second
+    form is what Lightning uses under DDP: it rebuilds the batch sampler as
+    ``EpochBatchSampler(DistributedSampler(...), batch_size=..., drop_last=...)``, so each rank
+    gets its own shard (shuffled by the distributed sampler, which Lightning re-seeds each epoch).
     """
 
-    def __init__(self, num_samples: int, batch_size: int, *, shuffle: bool = True, drop_last: bool = False,
-                 seed: int = 0) -> None:
+    def __init__(self, source: int | torch.utils.data.Sampler, batch_size: int, *, shuffle: bool = True,
+                 drop_last: bool = False, seed: int = 0) -> None:
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-        self.num_samples = int(num_samples)
+        if isinstance(source, (int, np.integer)):
+            self.sampler: torch.utils.data.Sampler | None = None
+            self.num_samples = int(source)
+        else:
+            self.sampler = source
+            self.num_samples = len(source)  # type: ignore[arg-type]
         self.batch_size = int(batch_size)
         self.shuffle = shuffle
         # Dropping the last partial batch would leave nothing of a dataset smaller than one batch.
@@ -171,12 +181,20 @@ class EpochBatchSampler(torch.utils.data.Sampler):
         self.seed = int(seed)
         self.epoch = 0
 
+    def set_epoch(self, epoch: int) -> None:
+        """Called by Lightning at every epoch; forwarded to a wrapped (distributed) sampler."""
+        self.epoch = int(epoch)
+        if self.sampler is not None and hasattr(self.sampler, "set_epoch"):
+            self.sampler.set_epoch(epoch)
+
     def __len__(self) -> int:
         full, rest = divmod(self.num_samples, self.batch_size)
         return full if self.drop_last or rest == 0 else full + 1
 
     def __iter__(self):
-        if self.shuffle:
+        if self.sampler is not None:
+            order = np.fromiter(iter(self.sampler), dtype=np.int64, count=self.num_samples)
+        elif self.shuffle:
             order = np.random.default_rng([self.seed, self.epoch]).permutation(self.num_samples)
         else:
             order = np.arange(self.num_samples)

@@ -1,4 +1,4 @@
-"""Chunk cache for on-disk image keys, and the numpy batch sampler."""
+"""Loading machinery: the chunk cache for on-disk image keys and the numpy batch sampler (incl. DDP)."""
 
 from __future__ import annotations
 
@@ -69,3 +69,33 @@ def test_epoch_batch_sampler():
     assert len(dropped) == 2 and len(list(dropped)) == 2
     assert len(EpochBatchSampler(3, 4, drop_last=True)) == 1  # never drop a whole small dataset
     assert np.array_equal(np.concatenate(list(EpochBatchSampler(5, 2, shuffle=False))), np.arange(5))
+
+
+def test_lightning_injects_distributed_sampler():
+    """Under DDP Lightning rebuilds the loader with a DistributedSampler per rank: shards must partition."""
+    import torch
+    from lightning.pytorch.utilities.data import _update_dataloader
+    from torch.utils.data import DistributedSampler
+
+    from dmzoo.data.windows import batched_collate
+
+    class Rows(torch.utils.data.Dataset):
+        def __len__(self):
+            return 50
+
+        def __getitems__(self, idx):
+            return {"i": np.asarray(idx)}
+
+    ds = Rows()
+    loader = torch.utils.data.DataLoader(ds, batch_sampler=EpochBatchSampler(len(ds), 8), collate_fn=batched_collate)
+    seen = []
+    for rank in (0, 1):
+        dist = DistributedSampler(ds, num_replicas=2, rank=rank, shuffle=True, seed=0)
+        shard = _update_dataloader(loader, dist)
+        assert isinstance(shard.batch_sampler, EpochBatchSampler) and shard.batch_sampler.sampler is dist
+        shard.batch_sampler.set_epoch(1)
+        batches = [b["i"].numpy() for b in shard]
+        assert all(len(b) <= 8 for b in batches)
+        seen.append(np.concatenate(batches))
+    assert len(seen[0]) == len(seen[1]) == 25
+    assert sorted(np.concatenate(seen).tolist()) == list(range(50))
