@@ -5,6 +5,8 @@ low-dimensional keys into memory once, keeps image keys on disk behind a chunk c
 episodes into train / validation with a seeded permutation, and serves whole batches through the
 samplers' ``__getitems__``. Loaders are seeded (shuffling order is reproducible) and work with
 ``num_workers > 0``: the datasets hold numpy arrays and store paths, never open Zarr handles.
+Under DDP Lightning injects a ``DistributedSampler`` into the batch sampler, so every rank
+draws its own shard (:class:`~dmzoo.data.windows.EpochBatchSampler`).
 
 Normalisers are fitted on the training episodes only (:meth:`EpisodeDataModule.normalizer`); the
 algorithm keeps them as buffers, so checkpoints are self-contained.

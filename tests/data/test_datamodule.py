@@ -155,3 +155,15 @@ def test_diffusion_policy_pusht_zarr_with_key_map_and_concat(tmp_path):
     assert dm.dims()["obs"] == (20,)
     with pytest.raises(ValueError, match="key spec"):
         SequenceDataModule(tmp_path / "pusht_replay.zarr", concat_keys={"obs": ["state[0]"]})
+
+
+def test_transition_validation_uses_training_reward_scale(store_path):
+    dm = TransitionDataModule(store_path, reward_normalization="returns_range", val_fraction=0.25, seed=0)
+    dm.setup()
+    assert dm.val_dataset.reward_stats == dm.train_dataset.reward_stats
+    rewards = dm.data.arrays["reward"].astype(np.float64)
+    starts = np.r_[0, dm.data.episode_ends[:-1]]
+    returns = np.add.reduceat(rewards, starts)[dm.train_episodes]
+    scale = 1000.0 / (returns.max() - returns.min())
+    val_rows = dm.val_dataset.index
+    np.testing.assert_allclose(dm.val_dataset.reward[val_rows], rewards[val_rows] * scale, rtol=1e-5)
