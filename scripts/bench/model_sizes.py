@@ -1,7 +1,10 @@
 """Parameter counts of the denoisers at the paper's configurations, next to the paper's numbers.
 
-Usage: ``python scripts/bench/model_sizes.py``. Networks are built on the ``meta`` device (no
-memory, no initialisation cost), so the 69 M-parameter Chi_UNet1d is counted instantly.
+Usage: ``python scripts/bench/model_sizes.py [--timing]``. Networks are built on the ``meta``
+device (no memory, no initialisation cost), so the 69 M-parameter Chi_UNet1d is counted instantly.
+``--timing`` also builds the robomimic lift-ph networks for real and times the network calls of one
+action (50 sampling steps; 58 for DiffusionBC with 8 Diffusion-X steps) at batch 1 on this
+machine's CPU, printed with the ratio to DiT1d as the paper's table reports GPU seconds.
 
 Sources: the CleanDiffuser paper's appendix (model size / inference time table for robomimic
 low-dim lift-ph, and the RL model-size study: Diffuser ~4 M, IDQL ~1.6 M, DD 4 M / 15 M / 60 M,
@@ -12,7 +15,9 @@ paper counts the denoiser alone (condition encoders excluded); so does this tabl
 
 from __future__ import annotations
 
+import argparse
 import sys
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +45,10 @@ class Row:
     # The paper gives only a rounded nominal size and no config (the scaled RL models): reported,
     # not held to the 5 % tolerance.
     nominal: bool = False
+    # Network calls per action for the inference-time column (robomimic lift-ph rows only).
+    calls: int = 0
+    x_shape: tuple[int, ...] = ()
+    cond_shape: tuple[int, ...] = ()
 
 
 def _chi_transformer_unused_mlp(d_model: int = 256) -> int:
@@ -52,19 +61,23 @@ def rows() -> list[Row]:
     """The table's rows (build functions are called on the meta device)."""
     return [
         Row("Chi_UNet1d", "DP, lift-ph low-dim: down dims 256-512-1024, kernel 5, obs 2x19",
-            lambda: build_denoiser("Chi_UNet1d", x_dim=10, cond_dim=38, model_dim=256, emb_dim=256, dim_mult=(1, 2, 4)), 68.91),
+            lambda: build_denoiser("Chi_UNet1d", x_dim=10, cond_dim=38, model_dim=256, emb_dim=256, dim_mult=(1, 2, 4)), 68.91,
+            calls=50, x_shape=(16, 10), cond_shape=(38,)),
         Row("Chi_Transformer", "DP, lift-ph low-dim: d 256, 4 heads, 8 layers, horizon 10, 2 obs tokens",
             lambda: build_denoiser("Chi_Transformer", x_dim=10, max_horizon=10, cond_dim=19, n_cond_tokens=2,
                                    d_model=256, n_heads=4, n_layers=8), 9.50,
             note="paper's count includes an MLP that is defined but never used in the forward pass "
                  f"({_chi_transformer_unused_mlp() / 1e6:.2f} M); with it added the sizes agree",
-            paper_extra=_chi_transformer_unused_mlp()),
+            paper_extra=_chi_transformer_unused_mlp(), calls=50, x_shape=(10, 10), cond_shape=(2, 19)),
         Row("DiT1d", "DP, lift-ph low-dim: d 384, 12 heads, depth 6, emb 256, horizon 10",
-            lambda: build_denoiser("DiT1d", x_dim=10, max_horizon=10, cond_dim=256, emb_dim=256, d_model=384, n_heads=12, depth=6), 16.59),
+            lambda: build_denoiser("DiT1d", x_dim=10, max_horizon=10, cond_dim=256, emb_dim=256, d_model=384, n_heads=12, depth=6), 16.59,
+            calls=50, x_shape=(10, 10), cond_shape=(256,)),
         Row("DiT1d", "DiffusionBC, lift-ph low-dim: same network, delta actions (7)",
-            lambda: build_denoiser("DiT1d", x_dim=7, max_horizon=2, cond_dim=256, emb_dim=256, d_model=384, n_heads=12, depth=6), 16.59),
+            lambda: build_denoiser("DiT1d", x_dim=7, max_horizon=2, cond_dim=256, emb_dim=256, d_model=384, n_heads=12, depth=6), 16.59,
+            calls=58, x_shape=(2, 7), cond_shape=(256,)),
         Row("Pearce_MLP", "DiffusionBC, lift-ph low-dim: emb 128, hidden 512, 2 obs steps x 128",
-            lambda: build_denoiser("Pearce_MLP", x_dim=7, cond_dim=256, emb_dim=128, hidden_dim=512), 0.83),
+            lambda: build_denoiser("Pearce_MLP", x_dim=7, cond_dim=256, emb_dim=128, hidden_dim=512), 0.83,
+            calls=58, x_shape=(7,), cond_shape=(256,)),
         Row("Janner_UNet1d", "Diffuser, walker2d: model dim 32, dim_mult (1, 2, 4, 8), kernel 5",
             lambda: build_denoiser("Janner_UNet1d", x_dim=23, model_dim=32, emb_dim=32, dim_mult=(1, 2, 4, 8)), 4.0,
             note="the paper says 'about 4 M'"),
@@ -121,7 +134,43 @@ def measure() -> list[dict]:
     return results
 
 
+@torch.inference_mode()
+def time_row(row: Row, repeats: int = 3) -> float:
+    """Best-of-``repeats`` seconds for the network calls of one action at batch 1 (CPU)."""
+    torch.manual_seed(0)
+    net = row.build().eval()
+    x, c = torch.randn(1, *row.x_shape), torch.randn(1, *row.cond_shape)
+    t = torch.full((1,), 0.5)
+    net(x, t, c)  # warm-up
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(row.calls):
+            net(x, t, c)
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def print_timing() -> None:
+    """The inference-time column for the robomimic lift-ph rows, with ratios to DiT1d (DP)."""
+    timed = [(row, time_row(row)) for row in rows() if row.calls]
+    reference = next(sec for row, sec in timed if row.model == "DiT1d")
+    print(f"\n{'model':<19} {'calls':>5} {'CPU s':>8} {'/ DiT1d':>8}  setting")
+    for row, sec in timed:
+        print(f"{row.model:<19} {row.calls:>5} {sec:>8.3f} {sec / reference:>8.2f}  {row.setting}")
+    print("paper (GPU s, same rows): 0.405, 0.343, 0.194, 0.217, 0.062 -> ratios 2.09, 1.77, 1.00, 1.12, 0.32")
+    print("(batch-1 GPU calls are bound by kernel launches, CPU calls by arithmetic, so the ratios differ:"
+          " on a CPU the 69 M-parameter U-Net is the slowest by far)")
+
+
 def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--timing", action="store_true", help="also time the robomimic lift-ph networks on the CPU")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="intra-op threads for --timing (1 by default: batch-1 calls gain little from more, "
+                             "and a shared CPU makes them stall)")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
     results = measure()
     print(f"{'model':<19} {'ours (M)':>9} {'paper (M)':>9} {'diff':>7}  setting / note")
     failed = False
@@ -135,6 +184,8 @@ def main() -> int:
         if r["note"]:
             print(f"{'':<19} {'':>9} {'':>9} {'':>7}  note: {r['note']}"
                   + (f" (adjusted diff {100 * r['diff']:+.1f}%)" if r.get("diff") is not None and r["diff"] != r["raw_diff"] else ""))
+    if args.timing:
+        print_timing()
     return 1 if failed else 0
 
 
