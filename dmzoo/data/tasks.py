@@ -1,8 +1,9 @@
 """Dataset names -> store paths, so DataModules can be built by name as well as by path.
 
 Stores live in a dataset root: ``$DMZOO_DATA_DIR`` if set, else ``~/.cache/dmzoo/datasets``. A
-name resolves to ``<root>/<name>.zarr``; the D4RL-style names the task registry uses
-(``hopper-medium``, ``maze2d-umaze``, ``pusht``) are aliases of the generated datasets' names.
+name resolves to ``<root>/<name>.zarr`` (also with ``-`` read as ``_``); task names (``hopper``,
+``pointmaze-umaze``) and the D4RL-style dataset names of the task registry (``hopper-medium``,
+``maze2d-umaze``, ``pusht``) are aliases of the generated datasets' names.
 """
 
 from __future__ import annotations
@@ -12,12 +13,17 @@ from pathlib import Path
 
 DATA_DIR_ENV = "DMZOO_DATA_DIR"
 
-# D4RL / task-registry dataset names -> names of the stores the generators write.
+# Task names and D4RL-style dataset names -> names of the stores the generators write. (A
+# mapping owned here rather than a lookup in dmzoo.envs: the data layer never imports upward.)
 DATASET_ALIASES: dict[str, str] = {
     "pusht": "pusht_keypoints",
+    "pusht-keypoints": "pusht_keypoints",
     "pusht-state": "pusht_state",
     "pusht-image": "pusht_image",
+    "lift": "lift_scripted",
     **{f"maze2d-{m}": f"pointmaze_{m}" for m in ("umaze", "medium", "large")},
+    **{f"pointmaze-{m}": f"pointmaze_{m}" for m in ("umaze", "medium", "large")},
+    **{env: f"{env}_medium" for env in ("hopper", "halfcheetah", "walker2d")},
     **{f"{env}-{kind}": f"{env}_{kind.replace('-', '_')}"
        for env in ("hopper", "halfcheetah", "walker2d") for kind in ("medium", "expert", "medium-replay")},
 }
@@ -39,7 +45,7 @@ def resolve_dataset(name_or_path: str | os.PathLike, root: str | os.PathLike | N
         raise FileNotFoundError(f"dataset store {candidate} does not exist")
     base = Path(root).expanduser() if root is not None else dataset_root()
     tried = []
-    for stem in dict.fromkeys([DATASET_ALIASES.get(name, name), name]):
+    for stem in dict.fromkeys([DATASET_ALIASES.get(name, name), name, name.replace("-", "_")]):
         for path in (base / f"{stem}.zarr", base / stem, base / f"{stem}.zarr.zip"):
             tried.append(str(path))
             if path.exists():
