@@ -176,7 +176,8 @@ def evaluate(
     # torchmetrics (and torch) are imported here, not at module import: listing tasks stays fast
     from dmzoo.envs.metrics import EpisodeMetrics
 
-    metric = EpisodeMetrics(confidence=confidence).to(device)
+    # with distributed=False under an initialised process group, each rank ran every episode itself
+    metric = EpisodeMetrics(confidence=confidence, sync_on_compute=world > 1).to(device)
     metric.update(records, latency_ms, calls)
     summary = metric.compute()
     records = _gather_records(records, world)

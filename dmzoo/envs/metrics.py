@@ -35,8 +35,9 @@ class EpisodeMetrics(Metric):
     full_state_update = False
     higher_is_better = True
 
-    def __init__(self, confidence: float = 0.95) -> None:
-        super().__init__()
+    def __init__(self, confidence: float = 0.95, sync_on_compute: bool = True) -> None:
+        # sync_on_compute=False keeps a rank's summary local (an evaluation not split over ranks)
+        super().__init__(sync_on_compute=sync_on_compute)
         if not 0.0 < confidence < 1.0:
             raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
         self.confidence = confidence

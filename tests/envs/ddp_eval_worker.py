@@ -33,11 +33,14 @@ def _run(rank: int, world: int, port: int, out: str, episodes: int, num_envs: in
     try:
         register_toy()
         result = evaluate(ScriptedAgent(), TOY_TASK, episodes=episodes, num_envs=num_envs, seed=seed)
+        local = evaluate(ScriptedAgent(), TOY_TASK, episodes=episodes, num_envs=num_envs, seed=seed, distributed=False)
         payload = {
             "rank": rank,
             "summary": result.summary,
             "records": [dataclasses.asdict(r) for r in result.records],
             "world_size": result.config["world_size"],
+            "local_summary": local.summary,
+            "local_world_size": local.config["world_size"],
         }
         with open(f"{out}.rank{rank}", "w") as f:
             json.dump(payload, f)

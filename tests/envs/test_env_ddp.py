@@ -37,4 +37,7 @@ def test_two_process_evaluation_equals_one_process(tmp_path):
             if key in ("latency_ms", "act_calls"):
                 continue  # timing, and calls depend on how episodes were split over ranks
             assert payload["summary"][key] == value, key
+            # distributed=False under the process group: each rank evaluates everything itself
+            assert payload["local_summary"][key] == value, key
+        assert payload["local_world_size"] == 1
     assert [r["episode"] for r in ranks[0]["records"]] == list(range(episodes))
