@@ -13,7 +13,7 @@ layout has stayed the same, so it is read with h5py:
 Observations become ``obs = observations[:-1]`` and ``next_obs = observations[1:]`` (the final
 observation of a truncated episode is kept this way). For Dict observations every leaf is stored
 as ``info/obs/<path>`` and ``obs``/``next_obs`` are the leaves in ``obs_keys`` order
-(default: sorted) flattened and concatenated, e.g. ``("observation", "desired_goal")`` for mazes.
+(default: sorted, numbers in natural order) flattened and concatenated, e.g. ``("observation", "desired_goal")`` for mazes.
 """
 
 from __future__ import annotations
@@ -76,6 +76,11 @@ def _env_id(meta: dict[str, Any]) -> str:
     return str(meta.get("env_id") or meta.get("dataset_id") or "")
 
 
+def _natural_key(name: str) -> list[Any]:
+    """Sort ``_index_2`` before ``_index_10`` (Tuple-space leaves)."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name)]
+
+
 def _episode_names(f: h5py.File, where: str) -> list[str]:
     names = []
     for name in f.keys():
@@ -107,7 +112,7 @@ def _read_episode(group: h5py.Group, where: str, obs_keys: Sequence[str] | None)
         parts = {name: np.asarray(ds[()]) for name, ds in leaves(node).items()}
         if not parts:
             raise ValueError(f"{where}: 'observations' group is empty")
-        order = list(obs_keys) if obs_keys else sorted(parts)
+        order = list(obs_keys) if obs_keys else sorted(parts, key=_natural_key)
         missing = [k for k in order if k not in parts]
         if missing:
             raise ValueError(f"{where}: observation keys {missing} not found; available {sorted(parts)}")
