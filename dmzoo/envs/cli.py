@@ -27,9 +27,9 @@ from dmzoo.envs.registry import Task, get_task, list_tasks
 LoadAgent = Callable[[str, dict[str, Any]], Agent]
 
 
-def _shape_text(meta: dict[str, Any]) -> str:
-    obs = meta["obs"]
-    if list(obs) == ["obs"]:
+def _shape_text(task: Task) -> str:
+    obs = task.shape_meta["obs"]
+    if task.array_obs:
         return "x".join(map(str, obs["obs"]["shape"]))
     return ", ".join(f"{k}:{'x'.join(map(str, v['shape']))}" for k, v in obs.items())
 
@@ -47,7 +47,7 @@ def tasks_table(tasks: Sequence[Task]) -> str:
     for t in tasks:
         ok, _ = t.available()
         rows.append([
-            t.name, _shape_text(t.shape_meta), "x".join(map(str, t.action_shape)), str(t.max_episode_steps),
+            t.name, _shape_text(t), "x".join(map(str, t.action_shape)), str(t.max_episode_steps),
             t.dataset, t.score_name, "yes" if ok else "no",
         ])
     return format_table(rows, ["task", "observation", "action", "steps", "dataset", "score", "installed"])

@@ -80,6 +80,11 @@ class Task:
         return float(self.score(record))
 
     @property
+    def array_obs(self) -> bool:
+        """True when the observation is one array (``shape_meta["obs"]`` has the single key ``"obs"``)."""
+        return list(self.shape_meta["obs"]) == ["obs"]
+
+    @property
     def obs_keys(self) -> list[str]:
         return list(self.shape_meta["obs"])
 

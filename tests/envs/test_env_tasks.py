@@ -24,13 +24,14 @@ def test_expected_tasks_are_registered():
         assert required in names
 
 
-def _check_space(space, meta):
-    if isinstance(meta, dict) and "shape" not in meta:
+def _check_space(space, task):
+    meta = task.shape_meta["obs"]
+    if task.array_obs:
+        assert list(space.shape) == meta["obs"]["shape"]
+    else:
         assert sorted(space.spaces) == sorted(meta), "obs keys differ from shape_meta"
         for key, sub in meta.items():
             assert list(space[key].shape) == sub["shape"], key
-    else:
-        assert list(space.shape) == meta["shape"]
 
 
 @pytest.mark.parametrize("name", BUILTIN)
@@ -43,8 +44,7 @@ def test_task_resets_steps_and_scores(name):
     try:
         obs, _ = env.reset(seed=0)
         first = obs
-        meta = task.shape_meta["obs"]
-        _check_space(env.observation_space, meta if len(meta) > 1 or "obs" not in meta else meta["obs"])
+        _check_space(env.observation_space, task)
         assert env.observation_space.contains(obs) or isinstance(obs, dict)
         assert list(env.action_space.shape) == task.shape_meta["action"]["shape"]
         env.action_space.seed(0)
