@@ -135,12 +135,7 @@ def eval_main(argv: list[str], load_agent: LoadAgent | None = None) -> int:
         if args.agent == "random":
             if sampling:
                 raise ValueError("--solver/--steps apply to a model; the random agent has none")
-            env = task.make_env(max_episode_steps=1)
-            try:
-                space = env.action_space
-            finally:
-                env.close()
-            agent: Agent = RandomAgent(space, seed=args.seed, n_action_steps=args.n_action_steps)
+            agent: Agent = RandomAgent(task.spaces()[1], seed=args.seed, n_action_steps=args.n_action_steps)
         elif load_agent is None:
             raise ValueError(f"cannot load agent {args.agent!r}: no checkpoint loader is available here")
         else:

@@ -150,13 +150,13 @@ def _make_pusht(obs_type: str, render_mode: str | None, max_episode_steps: int, 
     return env
 
 
-def _pusht_task(name: str, obs_type: str, obs_meta: dict[str, Any], description: str) -> Task:
+def _pusht_task(name: str, obs_type: str, obs_meta: dict[str, Any], dataset: str, description: str) -> Task:
     return Task(
         name=name,
         factory=functools.partial(_make_pusht, obs_type),
         max_episode_steps=PUSHT_EPISODE_STEPS,
         shape_meta={"obs": obs_meta, "action": {"shape": [2]}},
-        dataset="pusht",
+        dataset=dataset,
         score=max_metric_score("reward"),
         score_name="max reward clip(coverage/0.95, 0, 1) over the episode; success = coverage > 0.95",
         step_metrics=_pusht_metrics,
@@ -167,18 +167,21 @@ def _pusht_task(name: str, obs_type: str, obs_meta: dict[str, Any], description:
 
 
 for _task in (
-    _pusht_task("pusht", "state", {"obs": {"shape": [5], "type": "low_dim"}}, "PushT, 5-d state (agent xy, block xy, angle)"),
     _pusht_task(
-        "pusht-keypoints", "keypoints", {"obs": {"shape": [20], "type": "low_dim"}},
+        "pusht", "state", {"obs": {"shape": [5], "type": "low_dim"}}, "pusht-state",
+        "PushT, 5-d state (agent xy, block xy, angle)",
+    ),
+    _pusht_task(
+        "pusht-keypoints", "keypoints", {"obs": {"shape": [20], "type": "low_dim"}}, "pusht-keypoints",
         "PushT, 9 block keypoints + agent xy (Diffusion Policy low-dim)",
     ),
     _pusht_task(
-        "pusht-corners", "corners", {"obs": {"shape": [18], "type": "low_dim"}},
+        "pusht-corners", "corners", {"obs": {"shape": [18], "type": "low_dim"}}, "pusht-state",
         "PushT, 8 block corners + agent xy (gym-pusht environment_state)",
     ),
     _pusht_task(
         "pusht-image", "image",
-        {"image": {"shape": [3, 96, 96], "type": "rgb"}, "agent_pos": {"shape": [2], "type": "low_dim"}},
+        {"image": {"shape": [3, 96, 96], "type": "rgb"}, "agent_pos": {"shape": [2], "type": "low_dim"}}, "pusht-image",
         "PushT, 96x96 RGB + agent xy",
     ),
 ):

@@ -75,6 +75,14 @@ class Task:
             raise ValueError(f"max_episode_steps must be >= 1, got {steps}")
         return self.factory(render_mode, steps)
 
+    def spaces(self) -> tuple[gym.Space, gym.Space]:
+        """The env's ``(observation_space, action_space)``, read from a freshly built env."""
+        env = self.make_env(max_episode_steps=1)
+        try:
+            return env.observation_space, env.action_space
+        finally:
+            env.close()
+
     def score_episode(self, record: EpisodeRecord) -> float:
         """The task's score of a finished episode."""
         return float(self.score(record))

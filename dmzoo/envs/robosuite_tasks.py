@@ -27,11 +27,12 @@ LOW_DIM_KEYS = ("object", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_q
 IMAGE_CAMERAS = ("agentview", "robot0_eye_in_hand")
 ROBOSUITE_EPISODE_STEPS = 400  # Robomimic's / Diffusion Policy's rollout horizon for these tasks
 
-# name -> (robosuite env name, object-state dim, default dataset)
+# name -> (robosuite env name, object-state dim, default dataset). Lift's is the demos generated
+# here with robosuite; can / square name Robomimic's proficient-human sets, imported from HDF5.
 ROBOSUITE_ENVS: dict[str, tuple[str, int, str]] = {
-    "lift": ("Lift", 10, "robomimic-lift-ph"),
-    "can": ("PickPlaceCan", 14, "robomimic-can-ph"),
-    "square": ("NutAssemblySquare", 14, "robomimic-square-ph"),
+    "lift": ("Lift", 10, "lift"),
+    "can": ("PickPlaceCan", 14, "can-ph"),
+    "square": ("NutAssemblySquare", 14, "square-ph"),
 }
 _LOW_DIM_SHAPES = {"robot0_eef_pos": 3, "robot0_eef_quat": 4, "robot0_gripper_qpos": 2}
 

@@ -88,6 +88,13 @@ def test_image_task_with_history_and_chunks():
     assert [r.length for r in result.records] == [6, 6] and len(shapes) == 2  # two chunks of three steps
 
 
+def test_spaces_match_shape_meta():
+    task = get_task("hopper")
+    obs_space, act_space = task.spaces()
+    assert list(obs_space.shape) == task.shape_meta["obs"]["obs"]["shape"]
+    assert act_space.shape == task.action_shape
+
+
 def test_unknown_task_lists_the_registered_ones():
     with pytest.raises(ValueError, match="hopper"):
         get_task("hoppper")
