@@ -4,6 +4,11 @@ Image keys (PushT ``img`` is 96x96x3 per step) are too large to load whole for e
 reading single rows from Zarr decodes a full chunk each time. This wrapper decodes each chunk
 once and keeps the most recently used ones. It reopens the store lazily in every process, so a
 ``DataLoader`` with ``num_workers > 0`` pickles only the path (each worker gets its own cache).
+
+Random windows hit every chunk equally, so the cache works best when it holds the whole array
+(``cache_bytes`` >= the array's decoded size, per worker); a miss costs about 1 ms (one ~256 KiB
+chunk decoded). Measured on 96x96x3 frames, batch 64, H=16 windows with 2 frames each: about
+3-4k windows/s with a cache that holds the array, about 500/s when it holds a sixth of it.
 """
 
 from __future__ import annotations

@@ -76,6 +76,10 @@ def _digest(hashers: Mapping[str, Any]) -> dict[str, Any]:
 
 def _chunk_length(step_shape: tuple[int, ...], dtype: np.dtype, chunk_bytes: int) -> int:
     step_bytes = max(1, int(np.prod(step_shape, dtype=np.int64)) * dtype.itemsize)
+    if len(step_shape) >= 2 and dtype == np.uint8:
+        # Images are read as random windows through the chunk cache; a miss decodes a whole
+        # chunk, so a quarter of the usual size (~9 PushT frames) keeps misses cheap.
+        chunk_bytes = max(1, chunk_bytes // 4)
     return max(1, chunk_bytes // step_bytes)
 
 
