@@ -16,7 +16,8 @@ from dmzoo.data.windows import EpochBatchSampler
 def image_store(tmp_path):
     rng = np.random.default_rng(0)
     img = rng.integers(0, 255, (100, 16, 16, 3), dtype=np.uint8)
-    with EpisodeStore.create(tmp_path / "img.zarr", chunk_bytes=16 * 16 * 3 * 10) as st:  # 10 rows per chunk
+    # image arrays are chunked at a quarter of chunk_bytes: 10 rows per chunk here
+    with EpisodeStore.create(tmp_path / "img.zarr", chunk_bytes=4 * 16 * 16 * 3 * 10) as st:
         st.append_episodes({"img": img, "action": np.zeros((100, 2), np.float32)}, [40, 60])
     return tmp_path / "img.zarr", img
 
