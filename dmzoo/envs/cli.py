@@ -18,7 +18,6 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 
 from dmzoo.envs.agent import Agent, RandomAgent
 from dmzoo.envs.evaluate import EvalResult, evaluate

@@ -267,11 +267,20 @@ def _run_episodes(
 
 
 def _check_action(action: np.ndarray, space_shape: tuple[int, ...], k: int, n_action_steps: int | None) -> np.ndarray:
+    """The agent's actions as the vector env takes them, or a ValueError naming the shapes."""
     expected = (k, *space_shape)
-    if n_action_steps is not None and action.ndim == len(expected) and action.shape[0] == k and action.shape[2:] == expected[2:] and action.shape[1] > n_action_steps:
+    longer_chunk = (
+        n_action_steps is not None
+        and action.ndim == len(expected)
+        and action.shape[0] == k
+        and action.shape[2:] == expected[2:]
+        and action.shape[1] > n_action_steps
+    )
+    if longer_chunk:
         action = action[:, :n_action_steps]  # a longer planned chunk: execute its first Ta steps
     if action.shape != expected:
-        hint = "" if n_action_steps is not None or action.ndim <= len(expected) else " (set n_action_steps for action chunks)"
+        chunked = n_action_steps is None and action.ndim > len(expected)
+        hint = " (set n_action_steps for action chunks)" if chunked else ""
         raise ValueError(f"agent returned actions of shape {action.shape}, expected {expected}{hint}")
     return action
 

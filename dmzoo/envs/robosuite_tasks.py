@@ -115,7 +115,9 @@ class RobosuiteEnv(gym.Env):
             out[f"{cam}_image"] = np.ascontiguousarray(np.moveaxis(obs[f"{cam}_image"], -1, 0))
         return out
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         super().reset(seed=seed)
         if seed is not None:
             # robosuite's placement samplers hold a reference to env.rng: reseed it in place.

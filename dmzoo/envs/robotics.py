@@ -49,7 +49,9 @@ def _success_metric(info: dict[str, Any]) -> dict[str, float]:
     return {"success": float(bool(info.get("success", False)))}
 
 
-def _make_robotics(env_id: str, kwargs: dict[str, Any], keys: tuple[str, ...], render_mode: str | None, max_episode_steps: int) -> gym.Env:
+def _make_robotics(
+    env_id: str, kwargs: dict[str, Any], keys: tuple[str, ...], render_mode: str | None, max_episode_steps: int
+) -> gym.Env:
     import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
@@ -117,7 +119,9 @@ for _name, _subtasks in KITCHEN_TASKS.items():
     register_task(
         Task(
             name=_name,
-            factory=functools.partial(_make_robotics, "FrankaKitchen-v1", {"tasks_to_complete": list(_subtasks)}, ("observation",)),
+            factory=functools.partial(
+                _make_robotics, "FrankaKitchen-v1", {"tasks_to_complete": list(_subtasks)}, ("observation",)
+            ),
             max_episode_steps=KITCHEN_EPISODE_STEPS,
             shape_meta={"obs": {"obs": {"shape": [59], "type": "low_dim"}}, "action": {"shape": [9]}},
             dataset=_name,

@@ -23,7 +23,15 @@ class EpisodeVideo(gym.Wrapper):
     The wrapped env must render ``rgb_array`` frames.
     """
 
-    def __init__(self, env: gym.Env, directory: str | os.PathLike[str], prefix: str = "episode", max_episodes: int = 1, fps: int | None = None, fmt: str = "gif") -> None:
+    def __init__(
+        self,
+        env: gym.Env,
+        directory: str | os.PathLike[str],
+        prefix: str = "episode",
+        max_episodes: int = 1,
+        fps: int | None = None,
+        fmt: str = "gif",
+    ) -> None:
         super().__init__(env)
         if fmt not in ("gif", "mp4"):
             raise ValueError(f"video format must be 'gif' or 'mp4', got {fmt!r}")

@@ -128,7 +128,9 @@ class UnnormalizeAction(gym.ActionWrapper):
     ``[-1, 1]``, what min-max normalisers produce).
     """
 
-    def __init__(self, env: gym.Env, unnormalize: Callable[[np.ndarray], np.ndarray], low: float = -1.0, high: float = 1.0) -> None:
+    def __init__(
+        self, env: gym.Env, unnormalize: Callable[[np.ndarray], np.ndarray], low: float = -1.0, high: float = 1.0
+    ) -> None:
         super().__init__(env)
         self.unnormalize = unnormalize
         space = env.action_space
