@@ -81,8 +81,10 @@ class RectifiedFlow(DiffusionModel):
             clip = self.x_min is not None or self.x_max is not None
             t_ins = [ctx.time(t) for t in times[:-1]]
             plan = list(range(steps)) + [steps - 1] * diffusion_x_steps  # Diffusion-X repeats the last step
-            for i in plan:
+            for k, i in enumerate(plan):
                 s, t = times[i], times[i + 1]
+                if k >= steps:  # Diffusion-X: place the sample at the last level's signal scale, denoise again
+                    x, t = x * (1.0 - s), 0.0
                 v = ctx.network(x, t_ins[i])
                 if clip:  # clip the implied data prediction x0 = x + s v, then recover v
                     v = ((x + s * v).clamp(self.x_min, self.x_max) - x) / s

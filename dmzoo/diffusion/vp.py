@@ -117,7 +117,7 @@ class VPDiffusion(DiffusionModel):
         if self.discrete:
             top = max(1, round(start * self.table.T))
             levels = discrete_levels(self.table, steps, step_schedule, level_start=top)
-            return [self._point_at_level(float(n)) for n in levels.tolist()]
+            return [self._point_at_level(n) for n in levels.tolist()]
         s = self.schedule
         t_start = s.t_min + start * (s.t_max - s.t_min)
         return [self._point_at_time(t) for t in continuous_times(s, steps, step_schedule, t_start=t_start).tolist()]
@@ -193,13 +193,20 @@ class VPDiffusion(DiffusionModel):
         # so each step costs the network call plus two tensor ops.
         fast = (solver in _FIRST_ORDER and ctx.classifier is None and self.x_min is None and self.x_max is None)
         t_ins = [ctx.time(p.t) for p in grid[:-1]]
-        z = ctx.noise(steps + extra) if stochastic else None
+        z = ctx.noise(steps) if stochastic else None
         traj = [x] if return_trajectory else None
         x0_prev, h_prev, nfe = None, None, 0
         schedule = list(range(steps)) + [steps - 1] * extra  # Diffusion-X repeats the last step
         for k, i in enumerate(schedule):
             s, t = grid[i], grid[i + 1]
-            repeat = k >= steps
+            if k >= steps:
+                # Diffusion-X: the sample, at the last level's signal scale, is denoised again
+                x_in = x * s.alpha
+                x = ctx.impose(self._x0(ctx, x_in, ctx.network(x_in, t_ins[i]), s, t_ins[i]))
+                nfe += 1
+                if traj is not None:
+                    traj.append(x)
+                continue
             eh = 0.0 if t.sigma == 0.0 else math.exp(s.lam - t.lam)  # e^{-h}
             out = ctx.network(x, t_ins[i])
             nfe += 1
@@ -214,7 +221,7 @@ class VPDiffusion(DiffusionModel):
             else:
                 x0 = self._x0(ctx, x, out, s, t_ins[i])
                 second_order = solver in ("dpmsolver++2m", "sde-dpmsolver++2m") and x0_prev is not None \
-                    and t.sigma > 0.0 and not repeat
+                    and t.sigma > 0.0
                 if second_order:
                     r = h_prev / (t.lam - s.lam)
                     # (1 + 1/2r) x0 - 1/2r x0_prev, for the ODE and the (midpoint) SDE variant alike

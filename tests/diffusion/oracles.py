@@ -143,14 +143,20 @@ class ConsistencyOracle(nn.Module):
 
 
 class QuadraticClassifier(nn.Module):
-    """log p(y | x_t) = -|x - target|^2 / 2 (a Gaussian likelihood), for classifier-guidance tests."""
+    """log p(y | x_t) = -|x - target|^2 / (2 (1 + s^2)), a Gaussian likelihood widened by the noise level.
 
-    def __init__(self, target: torch.Tensor) -> None:
+    ``noise_of_t`` maps the network time to the noise level s (None: s = 0), as a classifier trained
+    on noisy inputs would flatten at high noise.
+    """
+
+    def __init__(self, target: torch.Tensor, noise_of_t=None) -> None:
         super().__init__()
         self.register_buffer("target", target)
+        self.noise_of_t = noise_of_t
 
     def log_prob(self, x, t):
-        return -0.5 * ((x - self.target) ** 2).reshape(x.shape[0], -1).sum(1)
+        scale = 1.0 if self.noise_of_t is None or t is None else 1.0 + self.noise_of_t(t).view(-1, 1) ** 2
+        return -0.5 * (((x - self.target) ** 2) / scale).reshape(x.shape[0], -1).sum(1)
 
 
 def fitted_slope(steps, errors) -> float:
@@ -169,3 +175,21 @@ def moment_tolerance(cov: torch.Tensor, n: int, z: float = 5.0) -> tuple[torch.T
 
 __all__ = ["GaussianMixture", "VPOracle", "EDMOracle", "FlowOracle", "ConsistencyOracle", "QuadraticClassifier",
            "gaussian_flow_map", "fitted_slope", "moment_tolerance", "math"]
+
+
+class ConditionalGaussianVP(nn.Module):
+    """Exact noise prediction for data N(c, S) given the condition embedding c (the null embedding 0 gives N(0, S))."""
+
+    def __init__(self, cov: torch.Tensor, model_ref: list) -> None:
+        super().__init__()
+        self.cov, self.model_ref = torch.as_tensor(cov, dtype=torch.float64), model_ref
+        self.eig = torch.linalg.eigh(self.cov)
+
+    def forward(self, x, t, condition=None):
+        alpha, sigma = self.model_ref[0].marginal(t[:1])
+        a, s = float(alpha), float(sigma)
+        mu = torch.zeros_like(x) if condition is None else condition.to(torch.float64)
+        lam, u = self.eig
+        y = (x.to(torch.float64) - a * mu) @ u
+        x0 = mu + (y * (a * lam / (a * a * lam + s * s))) @ u.T
+        return ((x - a * x0) / s).to(x.dtype)
