@@ -93,14 +93,19 @@ def write_dataset(
     t0 = time.perf_counter()
     with EpisodeStore.create(out, attrs=attrs, resume=resume, overwrite=overwrite) as store:
         first = store.num_episodes
-        bar = tqdm(total=episodes, initial=first, desc=desc, unit="ep", disable=not progress, dynamic_ncols=True)
+        # A step-budgeted run counts steps, an episode-budgeted one episodes.
+        by_steps = stop_after_steps is not None
+        bar = tqdm(total=stop_after_steps if by_steps else episodes, initial=store.num_steps if by_steps else first,
+                   desc=desc, unit="step" if by_steps else "ep", disable=not progress, dynamic_ncols=True,
+                   mininterval=2.0)
         try:
             for i in range(first, episodes):
-                if stop_after_steps is not None and store.num_steps >= stop_after_steps:
+                if by_steps and store.num_steps >= stop_after_steps:
                     break
-                store.append_episode(make_episode(i))
-                bar.update(1)
-                bar.set_postfix(steps=store.num_steps)
+                ep = make_episode(i)
+                store.append_episode(ep)
+                bar.update(len(ep["reward"]) if by_steps else 1)
+                bar.set_postfix(episodes=i + 1) if by_steps else bar.set_postfix(steps=store.num_steps)
         finally:
             bar.close()
         wall = time.perf_counter() - t0
