@@ -104,8 +104,12 @@ def write_dataset(
                     break
                 ep = make_episode(i)
                 store.append_episode(ep)
-                bar.update(len(ep["reward"]) if by_steps else 1)
-                bar.set_postfix(episodes=i + 1) if by_steps else bar.set_postfix(steps=store.num_steps)
+                if by_steps:
+                    bar.update(len(ep["reward"]))
+                    bar.set_postfix(episodes=i + 1)
+                else:
+                    bar.update(1)
+                    bar.set_postfix(steps=store.num_steps)
         finally:
             bar.close()
         wall = time.perf_counter() - t0
