@@ -33,6 +33,8 @@ def _run(rank: int, world: int, port: int, out: str, episodes: int, num_envs: in
     try:
         register_toy()
         result = evaluate(ScriptedAgent(), TOY_TASK, episodes=episodes, num_envs=num_envs, seed=seed)
+        # more ranks than episodes: rank 1 runs none and still takes part in the reduction
+        lone = evaluate(ScriptedAgent(), TOY_TASK, episodes=1, num_envs=num_envs, seed=seed)
         local = evaluate(ScriptedAgent(), TOY_TASK, episodes=episodes, num_envs=num_envs, seed=seed, distributed=False)
         payload = {
             "rank": rank,
@@ -41,6 +43,8 @@ def _run(rank: int, world: int, port: int, out: str, episodes: int, num_envs: in
             "world_size": result.config["world_size"],
             "local_summary": local.summary,
             "local_world_size": local.config["world_size"],
+            "lone_episodes": [r.episode for r in lone.records],
+            "lone_score": lone.summary["score"],
         }
         with open(f"{out}.rank{rank}", "w") as f:
             json.dump(payload, f)

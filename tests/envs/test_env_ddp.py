@@ -40,4 +40,6 @@ def test_two_process_evaluation_equals_one_process(tmp_path):
             # distributed=False under the process group: each rank evaluates everything itself
             assert payload["local_summary"][key] == value, key
         assert payload["local_world_size"] == 1
+        assert payload["lone_episodes"] == [0]
+        assert payload["lone_score"] == single.records[0].score  # the same seed-0 episode
     assert [r["episode"] for r in ranks[0]["records"]] == list(range(episodes))
