@@ -43,9 +43,9 @@ _CONTACTS: tuple[tuple[float, float, float, float], ...] = tuple(
 def _farthest_point_keypoints(n: int = 9, spacing: float = 2.0) -> np.ndarray:
     """``n`` points spread over the T's area by farthest-point sampling of a regular grid.
 
-    diffusion_policy's low-dimensional PushT observation uses 9 block keypoints chosen the same
-    way (from a rendered mask, so its exact points differ by a few pixels); the points are a fixed
-    function of the geometry and are written into every data card so a consumer can recompute them.
+    The planner's cost is the mean distance of these points to their goal positions: one number
+    that weighs position and orientation errors by how far they move the T's area. (The dataset's
+    keypoint observation uses the evaluation task's points, see :mod:`dmzoo.data.generate.pusht`.)
     """
     pts = []
     for x0, y0, x1, y1 in T_RECTS:
