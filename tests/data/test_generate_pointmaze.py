@@ -55,6 +55,10 @@ def test_short_generation_gives_valid_store_with_matching_card(tmp_path, noisy):
     assert card["return_mean"] == pytest.approx(np.mean(returns))
     assert card["goals_reached_total"] == pytest.approx(sum(returns))
     assert card["goals_reached_mean"] >= 2  # measured: 300 steps hold 4-6 goals in the U maze
+    # The recorded goal is the one in force: it changes on the step right after each success.
+    goal, success = data["info/goal"][:300], data["info/success"][:300]
+    changed = np.any(goal[1:] != goal[:-1], axis=1)
+    np.testing.assert_array_equal(changed, success[:-1])
     assert card["action_noise_std"] == (0.5 if noisy else 0.0)
     # Observed velocity is the finite difference of position (dt = 0.01 s per step), up to wall contacts.
     vel = (data["obs"][1:300, :2] - data["obs"][:299, :2]) / 0.01

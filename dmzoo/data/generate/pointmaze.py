@@ -109,8 +109,11 @@ def rollout_pointmaze_episode(env: object, controller: MazeWaypointController, s
     rng = rng if rng is not None else np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)  # type: ignore[attr-defined]
     rows: dict[str, list] = {k: [] for k in ("obs", "action", "reward", "terminal", "truncated", "goal", "success")}
+    maze_env = env.unwrapped  # type: ignore[attr-defined]
     for t in range(episode_steps):
-        goal = np.array(obs["desired_goal"], dtype=np.float64)
+        # The goal in force now: the env re-draws it inside the step that reaches it, after building
+        # that step's observation, so obs["desired_goal"] lags one step behind a new goal.
+        goal = np.array(maze_env.goal, dtype=np.float64)
         action = controller.act(obs["observation"], goal)
         if noise_std > 0:
             action = np.clip(action + rng.normal(0.0, noise_std, size=2), -1.0, 1.0)
@@ -136,7 +139,8 @@ def rollout_pointmaze_episode(env: object, controller: MazeWaypointController, s
 
 
 def _goals_card(store: EpisodeStore) -> dict[str, float]:
-    """Goals reached per episode: a goal counts once, when the goal in force changes after success."""
+    """Goals reached per episode, counted from the goal changes (each reached goal is re-drawn at
+    once; one reached on an episode's last step shows no change and is counted from its flag)."""
     ends = store.episode_ends
     starts = np.concatenate([[0], ends[:-1]])
     goal = np.asarray(store.array("info/goal")[:])
