@@ -147,3 +147,14 @@ def test_images_rendered_from_stored_states_match_the_simulator(tmp_path):
     # Measured: identical; a sub-pixel shift from the float32-rounded stored state would be tolerated.
     assert np.abs(a - b).mean() < 0.05
     assert rendered.card["dataset"] == "pusht_keypoints_image"
+
+
+def test_goal_coverage_matches_gym_pusht():
+    from dmzoo.data.generate.pusht_expert import goal_coverage
+
+    env = _env()
+    env.reset(seed=6)
+    u = env.unwrapped
+    pose = np.array([*u.block.position, u.block.angle])
+    assert goal_coverage(pose) == pytest.approx(u._get_coverage(), abs=1e-9)
+    assert goal_coverage(GOAL_POSE) == pytest.approx(1.0)

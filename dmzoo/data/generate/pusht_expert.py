@@ -97,6 +97,14 @@ def block_polygon(pose: np.ndarray) -> sg.Polygon:
     return parts[0].union(parts[1])
 
 
+_GOAL_POLYGON = block_polygon(GOAL_POSE)
+
+
+def goal_coverage(pose: np.ndarray) -> float:
+    """Fraction of the goal area the block covers at ``pose`` (gym-pusht's ``coverage``)."""
+    return float(block_polygon(pose).intersection(_GOAL_POLYGON).area / _GOAL_POLYGON.area)
+
+
 @dataclass
 class SimState:
     """Everything that evolves in PushT's physics: agent and block position and velocity."""
@@ -191,14 +199,19 @@ class PushTExpert:
         push_speed: pixels per step while pushing (slower, so contacts stay stable).
         step_cost: cost in pixels of keypoint error charged per control step a primitive takes,
             which trades a slightly better push against a much longer walk.
+        success_margin: near the goal, a primitive whose simulation covers more than this fraction
+            of the goal (the task's threshold is 0.95; the margin absorbs simulation error) ends
+            there and is preferred to all others, the shortest first. Without it the planner
+            hovers just below the threshold polishing keypoint error.
         rng: used only to break ties between equally good primitives, for diverse demonstrations.
     """
 
     def __init__(self, approach_speed: float = 25.0, push_speed: float = 8.0, step_cost: float = 0.15,
-                 rng: np.random.Generator | None = None) -> None:
+                 success_margin: float = 0.957, rng: np.random.Generator | None = None) -> None:
         if approach_speed <= 0 or push_speed <= 0:
             raise ValueError(f"speeds must be > 0, got approach_speed={approach_speed}, push_speed={push_speed}")
         self.approach_speed, self.push_speed, self.step_cost = approach_speed, push_speed, step_cost
+        self.success_margin = success_margin
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.sim = PushTSim()
         self._plan: list[np.ndarray] = []
@@ -259,8 +272,19 @@ class PushTExpert:
                     push = _interpolate(start, [end], self.push_speed)
                     push += [end, end]  # let the lagging agent arrive at the end of the push
                     sim.set_state(reached)
-                    for t in push:
+                    done_at = None
+                    for k, t in enumerate(push):
                         sim.step(t)
+                        # Coverage (a polygon intersection) is only worth computing near the goal.
+                        if err0 < 15.0:
+                            pose_k = sim.get_state().block_pose
+                            if pose_error(pose_k) < 6.0 and goal_coverage(pose_k) > self.success_margin:
+                                done_at = k
+                                break
+                    if done_at is not None:
+                        plan = approach + push[:done_at + 1]
+                        out.append((-1000.0 + len(plan), plan))
+                        continue
                     err = pose_error(sim.get_state().block_pose)
                     steps = len(approach) + len(push)
                     out.append((err + self.step_cost * steps, approach + push))
