@@ -153,8 +153,9 @@ def test_goal_coverage_matches_gym_pusht():
     from dmzoo.data.generate.pusht_expert import goal_coverage
 
     env = _env()
-    env.reset(seed=6)
+    env.reset(options={"reset_to_state": [100.0, 100.0, 266.0, 251.0, math.pi / 4 + 0.1]})  # near the goal
     u = env.unwrapped
     pose = np.array([*u.block.position, u.block.angle])
+    assert 0.2 < u._get_coverage() < 0.95
     assert goal_coverage(pose) == pytest.approx(u._get_coverage(), abs=1e-9)
     assert goal_coverage(GOAL_POSE) == pytest.approx(1.0)
