@@ -156,6 +156,6 @@ def test_goal_coverage_matches_gym_pusht():
     env.reset(options={"reset_to_state": [100.0, 100.0, 266.0, 251.0, math.pi / 4 + 0.1]})  # near the goal
     u = env.unwrapped
     pose = np.array([*u.block.position, u.block.angle])
-    assert 0.2 < u._get_coverage() < 0.95
+    assert 0.1 < u._get_coverage() < 0.95  # measured 0.175 (gym-pusht sets the angle after the position)
     assert goal_coverage(pose) == pytest.approx(u._get_coverage(), abs=1e-9)
     assert goal_coverage(GOAL_POSE) == pytest.approx(1.0)
