@@ -102,7 +102,7 @@ class HalfJannerUNet1d(Classifier):
         cond_dim: int = 0,
         model_dim: int = 32,
         emb_dim: int = 32,
-        dim_mult: Sequence[int] = (1, 4, 8),
+        dim_mult: Sequence[int] = (1, 2, 4, 8),
         kernel_size: int = 5,
         time_embedding: str = "sinusoidal",
         time_scale: float = 1.0,

@@ -1,9 +1,9 @@
 """Temporal 1-D U-Nets: ``Janner_UNet1d`` (Diffuser) and ``Chi_UNet1d`` (Diffusion Policy, FiLM).
 
 Both convolve over the horizon of ``x`` ``(batch, horizon, x_dim)``. Level ``i`` has
-``model_dim * dim_mult[i]`` channels (Diffuser's locomotion U-Net is ``model_dim=32,
-dim_mult=(1, 4, 8)``; Diffusion Policy's is ``model_dim=256, dim_mult=(1, 2, 4)``, i.e. down_dims
-256-512-1024). Every level but the last halves the horizon, so the networks run at any horizon
+``model_dim * dim_mult[i]`` channels (Diffuser's D4RL U-Nets are ``model_dim=32`` with
+``dim_mult=(1, 2, 4, 8)`` or ``(1, 4, 8)``; Diffusion Policy's is ``model_dim=256,
+dim_mult=(1, 2, 4)``, i.e. down_dims 256-512-1024). Every level but the last halves the horizon, so the networks run at any horizon
 divisible by ``2 ** (len(dim_mult) - 1)``, not only the one they were trained at.
 
 The time embedding goes through an MLP; a ``(batch, cond_dim)`` condition is projected to ``emb_dim``
@@ -184,8 +184,8 @@ class _UNet1d(Denoiser):
 class JannerUNet1d(_UNet1d):
     """Diffuser's temporal U-Net (additive time / condition embedding, optional linear attention).
 
-    Defaults are Diffuser's locomotion setting: ``model_dim=emb_dim=32``, ``dim_mult=(1, 4, 8)``,
-    ``kernel_size=5`` (about 4 M parameters for D4RL MuJoCo transitions).
+    Defaults are Diffuser's locomotion setting: ``model_dim=emb_dim=32``, ``dim_mult=(1, 2, 4, 8)``,
+    ``kernel_size=5`` (3.96 M parameters for walker2d transitions, x_dim 23; horizons divisible by 8).
     """
 
     film = False
@@ -196,7 +196,7 @@ class JannerUNet1d(_UNet1d):
         cond_dim: int = 0,
         model_dim: int = 32,
         emb_dim: int = 32,
-        dim_mult: Sequence[int] = (1, 4, 8),
+        dim_mult: Sequence[int] = (1, 2, 4, 8),
         kernel_size: int = 5,
         attention: bool = False,
         time_embedding: str = "sinusoidal",
