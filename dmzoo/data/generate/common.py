@@ -12,7 +12,7 @@ import platform
 import shlex
 import sys
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -120,10 +120,3 @@ def write_dataset(
         store.set_card(full_card)
     return EpisodeStore.open(out)
 
-
-def stack_steps(rows: list[Mapping[str, Any]]) -> Iterator[tuple[str, np.ndarray]]:
-    """Turn a list of per-step dicts into (key, stacked array) pairs, in the first row's key order."""
-    if not rows:
-        raise ValueError("an episode needs at least one step")
-    for key in rows[0]:
-        yield key, np.stack([np.asarray(r[key]) for r in rows])
