@@ -106,8 +106,14 @@ class ConsistencyModel(DiffusionModel):
 
     def distillation_loss(self, x0: torch.Tensor, teacher: EDMDiffusion, condition: torch.Tensor | None = None,
                           num_scales: int = 18, fix_mask: torch.Tensor | None = None,
-                          loss_weight: torch.Tensor | None = None, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Consistency distillation from an EDM teacher (one Heun step between adjacent levels)."""
+                          loss_weight: torch.Tensor | None = None, target_model: "ConsistencyModel | None" = None,
+                          generator: torch.Generator | None = None) -> torch.Tensor:
+        """Consistency distillation from an EDM teacher (one Heun step between adjacent levels).
+
+        ``target_model`` gives the target side; pass an EMA copy of this model (Song et al. 2023 use
+        rate 0.95 with 18 levels); ``None`` uses the stop-gradient of this model itself.
+        """
+        target_model = self if target_model is None else target_model
         self.check_training_inputs(x0, fix_mask, loss_weight, None)
         if num_scales < 2:
             raise ValueError(f"num_scales must be >= 2, got {num_scales}")
@@ -129,7 +135,7 @@ class ConsistencyModel(DiffusionModel):
             x_lo = x_hi + (lo - hi).view(view) * 0.5 * (d1 + d2)
             if fix_mask is not None:
                 x_lo = torch.where(fix_mask.bool(), x0, x_lo)
-            target = self.consistency_fn(x_lo, lo, emb)
+            target = target_model.consistency_fn(x_lo, lo, emb)
         return self._distance(self.consistency_fn(x_hi, hi, emb), target, fix_mask, loss_weight).mean()
 
     def sample(self, prior: torch.Tensor, solver: str = "consistency", steps: int = 1,
