@@ -1,1 +1,7 @@
+"""Algorithms: LightningModules composed from the diffusion, network and guidance blocks."""
 
+from .export import FORMAT_VERSION, load_export, read_config, save_export
+from .registry import ALGORITHMS, algorithm_class, build_algorithm, register_algorithm
+
+__all__ = ["ALGORITHMS", "FORMAT_VERSION", "algorithm_class", "build_algorithm", "load_export", "read_config",
+           "register_algorithm", "save_export"]
