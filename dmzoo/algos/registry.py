@@ -50,5 +50,5 @@ def _load_builtin() -> None:
     import dmzoo.algos as pkg
 
     for info in pkgutil.iter_modules(pkg.__path__):
-        if info.name not in ("registry", "export", "base"):
+        if info.name not in ("registry", "export", "base", "networks"):
             importlib.import_module(f"dmzoo.algos.{info.name}")
