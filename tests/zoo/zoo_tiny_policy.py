@@ -1,0 +1,30 @@
+"""A registered stand-in algorithm for the zoo tests."""
+
+import numpy as np
+import torch
+from torch import nn
+
+from dmzoo.algos import register_algorithm
+
+
+@register_algorithm("test-zoo-policy")
+class TinyPolicy(nn.Module):
+    """A registered stand-in algorithm: a linear map whose output depends on solver and steps."""
+
+    SOLVERS = ("ddpm", "ddim", "dpmsolver++")
+
+    def __init__(self, obs_dim: int = 3, act_dim: int = 2):
+        super().__init__()
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.net = nn.Linear(obs_dim, act_dim)
+        self.register_buffer("obs_mean", torch.zeros(obs_dim))
+
+    def config_params(self):
+        return {"obs_dim": self.obs_dim, "act_dim": self.act_dim}
+
+    @torch.no_grad()
+    def act(self, obs, solver: str = "ddim", steps: int = 10):
+        if solver not in self.SOLVERS:
+            raise ValueError(f"unknown solver {solver!r}")
+        x = torch.as_tensor(np.asarray(obs), dtype=torch.float32) - self.obs_mean
+        return (self.net(x) * (1.0 + self.SOLVERS.index(solver)) / steps).numpy()
