@@ -94,6 +94,7 @@ class SamplingContext:
         self.w_cfg = float(guidance.w_cfg)
         self.cfg = False
         self.cond = None
+        self.rows = prior.shape[0]
         if condition is not None:
             if model.condition_encoder is None:
                 raise ValueError("a condition was given but the model has no condition_encoder")
@@ -106,7 +107,7 @@ class SamplingContext:
                 keep = torch.cat([torch.ones(batch, dtype=torch.bool, device=self.device),
                                   torch.zeros(batch, dtype=torch.bool, device=self.device)])
                 self.cond = model.condition_encoder(torch.cat([condition, condition]), keep)
-                self.cfg = True
+                self.cfg, self.rows = True, 2 * batch
             else:
                 self.cond = model.condition_encoder(condition)
         elif self.w_cfg != 1.0:
@@ -118,8 +119,18 @@ class SamplingContext:
 
     def time(self, t: float | torch.Tensor) -> torch.Tensor:
         """The network's time input for one solver point, batched (twice for classifier-free guidance)."""
-        rows = self.shape[0] * (2 if self.cfg else 1)
-        return torch.as_tensor(t, dtype=self.dtype, device=self.device).expand(rows)
+        return torch.as_tensor(t, dtype=self.dtype, device=self.device).expand(self.rows)
+
+    def times(self, ts: list[float]) -> list[torch.Tensor]:
+        """Time inputs for all solver points, built once per (points, batch, device, dtype) and reused, so
+        the solver loop allocates nothing for them."""
+        key = (tuple(ts), self.rows, self.device, self.dtype)
+        cache = self.model.__dict__.setdefault("_time_input_cache", {})
+        if key not in cache:
+            if len(cache) > 64:
+                cache.clear()
+            cache[key] = list(torch.tensor(ts, dtype=self.dtype, device=self.device)[:, None].expand(-1, self.rows))
+        return cache[key]
 
     def network(self, x: torch.Tensor, t_in: torch.Tensor, x_in: torch.Tensor | None = None) -> torch.Tensor:
         """The denoiser's raw output at ``x`` (fed as ``x_in`` if the family rescales it), with CFG applied."""

@@ -163,21 +163,22 @@ class ConsistencyModel(DiffusionModel):
                 x = x + warm_start.sample
             x = ctx.impose(x)
             traj = [x] if return_trajectory else None
+            t_ins = ctx.times([math.log(s) / 4.0 for s in sigmas])
             for k, sigma in enumerate(sigmas):
                 if k > 0:  # re-noise the current estimate to the next level
-                    x = ctx.impose(x + (math.sqrt(max(sigma**2 - self.sigma_min**2, 0.0)) * temperature) * z[k])
-                f = self._f(ctx, x, sigma)
+                    x = ctx.impose(x.add(z[k], alpha=math.sqrt(max(sigma**2 - self.sigma_min**2, 0.0)) * temperature))
+                f = self._f(ctx, x, sigma, t_ins[k])
                 x = ctx.impose(f)
                 if traj is not None:
                     traj.append(x)
             return SampleOutput(x, None, torch.stack(traj) if traj is not None else None, steps)
 
-    def _f(self, ctx: SamplingContext, x: torch.Tensor, sigma: float) -> torch.Tensor:
+    def _f(self, ctx: SamplingContext, x: torch.Tensor, sigma: float, t_in: torch.Tensor) -> torch.Tensor:
         sd2 = self.sigma_data**2
         c_skip = sd2 / ((sigma - self.sigma_min) ** 2 + sd2)
         c_out = (sigma - self.sigma_min) * self.sigma_data / math.sqrt(sd2 + sigma**2)
         c_in = 1.0 / math.sqrt(sigma**2 + sd2)
-        out = ctx.network(x, ctx.time(math.log(sigma) / 4.0), x * c_in)
+        out = ctx.network(x, t_in, x * c_in)
         f = torch.add(x.mul(c_skip), out, alpha=c_out)
         if self.x_min is not None or self.x_max is not None:
             f = f.clamp(self.x_min, self.x_max)

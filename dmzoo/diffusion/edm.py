@@ -107,13 +107,23 @@ class EDMDiffusion(DiffusionModel):
             traj = [x] if return_trajectory else None
             plan = list(range(steps)) + [steps - 1] * diffusion_x_steps  # Diffusion-X repeats the last step
             nfe = 0
+            t_ins = ctx.times([self.c_noise(s) for s in sigmas[:-1]])
+            plain = ctx.classifier is None and self.x_min is None and self.x_max is None
             for k, i in enumerate(plan):
                 s, t = sigmas[i], sigmas[i + 1]
-                d = self._d(ctx, x, s)
                 nfe += 1
+                if plain and (solver == "euler" or t == 0.0 or k >= steps):
+                    # Euler with D = c_skip x + c_out F folded into two coefficients
+                    w = 1.0 - t / s
+                    out = ctx.network(x, t_ins[i], x * self.c_in(s))
+                    x = ctx.impose(torch.add(x.mul(1.0 - w + w * self.c_skip(s)), out, alpha=w * self.c_out(s)))
+                    if traj is not None:
+                        traj.append(x)
+                    continue
+                d = self._d(ctx, x, s, t_ins[i])
                 x_next = torch.lerp(x, d, 1.0 - t / s)  # Euler: x + (t - s) (x - D) / s
                 if solver == "heun" and t > 0.0 and k < steps:
-                    d_next = self._d(ctx, ctx.impose(x_next), t)
+                    d_next = self._d(ctx, ctx.impose(x_next), t, t_ins[i + 1])
                     nfe += 1
                     # trapezoid on the slopes (x - D)/sigma at s and t
                     slope = (x - d) / s + (x_next - d_next) / t
@@ -124,9 +134,8 @@ class EDMDiffusion(DiffusionModel):
             return SampleOutput(x, ctx.final_log_p(x, self.c_noise(sigmas[-2])),
                                 torch.stack(traj) if traj is not None else None, nfe)
 
-    def _d(self, ctx: SamplingContext, x: torch.Tensor, sigma: float) -> torch.Tensor:
+    def _d(self, ctx: SamplingContext, x: torch.Tensor, sigma: float, t_in: torch.Tensor) -> torch.Tensor:
         """Guided, clipped ``D(x; sigma)`` at a scalar sigma."""
-        t_in = ctx.time(self.c_noise(sigma))
         out = ctx.network(x, t_in, x * self.c_in(sigma))
         d = torch.add(x.mul(self.c_skip(sigma)), out, alpha=self.c_out(sigma))
         if ctx.classifier is not None and ctx.w_cg != 0.0:

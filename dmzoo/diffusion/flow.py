@@ -74,12 +74,13 @@ class RectifiedFlow(DiffusionModel):
             if warm_start is not None and start == 0.0:
                 return SampleOutput(ctx.impose(warm_start.sample.clone()))
             times = self.times(steps, start)
-            x1 = (ctx.noise() if noise is None else noise) * temperature
+            x1 = ctx.noise() if noise is None else noise
+            x1 = x1 * temperature if temperature != 1.0 else x1
             x = x1 if warm_start is None else torch.lerp(warm_start.sample, x1, times[0])
             x = ctx.impose(x)
             traj = [x] if return_trajectory else None
             clip = self.x_min is not None or self.x_max is not None
-            t_ins = [ctx.time(t) for t in times[:-1]]
+            t_ins = ctx.times(times[:-1])
             plan = list(range(steps)) + [steps - 1] * diffusion_x_steps  # Diffusion-X repeats the last step
             for k, i in enumerate(plan):
                 s, t = times[i], times[i + 1]

@@ -113,7 +113,16 @@ class VPDiffusion(DiffusionModel):
         return self._point_from_lambda(lam, t_mid)
 
     def grid(self, steps: int, step_schedule: str = "uniform", start: float = 1.0) -> list[_Point]:
-        """``steps + 1`` points from the noisiest (scaled by ``start`` in [0, 1]) to the cleanest."""
+        """``steps + 1`` points from the noisiest (scaled by ``start`` in [0, 1]) to the cleanest (cached)."""
+        cache = self.__dict__.setdefault("_grid_cache", {})
+        key = (steps, step_schedule, float(start))
+        if key not in cache:
+            if len(cache) > 64:
+                cache.clear()
+            cache[key] = self._make_grid(steps, step_schedule, start)
+        return cache[key]
+
+    def _make_grid(self, steps: int, step_schedule: str, start: float) -> list[_Point]:
         if self.discrete:
             top = max(1, round(start * self.table.T))
             levels = discrete_levels(self.table, steps, step_schedule, level_start=top)
@@ -169,7 +178,7 @@ class VPDiffusion(DiffusionModel):
             grid = self.grid(steps, step_schedule, start)
             z0 = ctx.noise() if noise is None else noise
             if warm_start is None:
-                x = z0 * temperature
+                x = z0 * temperature if (temperature != 1.0 or noise is not None) else z0
             else:
                 x = grid[0].alpha * warm_start.sample + grid[0].sigma * temperature * z0
             x = ctx.impose(x)
@@ -192,7 +201,7 @@ class VPDiffusion(DiffusionModel):
         # Plain first-order solvers fold the x0 conversion into two host-side coefficients per step,
         # so each step costs the network call plus two tensor ops.
         fast = (solver in _FIRST_ORDER and ctx.classifier is None and self.x_min is None and self.x_max is None)
-        t_ins = [ctx.time(p.t) for p in grid[:-1]]
+        t_ins = ctx.times([p.t for p in grid[:-1]])
         z = ctx.noise(steps) if stochastic else None
         traj = [x] if return_trajectory else None
         x0_prev, h_prev, nfe = None, None, 0

@@ -1,0 +1,88 @@
+"""How much the samplers cost beyond the network: sampling time / (network calls x bare forward time).
+
+For each setup (an MLP denoiser for obs 17 / act 6 with 3 x 256 hidden layers at batch 1 and 256,
+5 and 50 steps; a 1-D conv UNet at horizon 16, batch 1) it times the bare ``denoiser(x, t, cond)``
+call and every solver of every family in the same run, and prints the ratio per solver. A ratio of
+1.00 means the sampler adds nothing; the last line is ``overhead: <worst ratio>``.
+
+Each number is the minimum over ``--repeats`` timed blocks (the minimum is the least disturbed by
+other processes), with torch restricted to one thread so the runs are comparable.
+
+    python scripts/bench/sampling_overhead.py [--repeats 7] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from dmzoo.diffusion import VP_SOLVERS, ConsistencyModel, EDMDiffusion, RectifiedFlow, VPDiffusion
+from dmzoo.nn import ChiUNet1d, DQLMlp, IdentityCondition
+
+
+def best_time(fn, calls: int, repeats: int) -> float:
+    """Seconds per call of ``fn``: the fastest of ``repeats`` blocks of ``calls`` calls."""
+    fn()  # warm-up
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        best = min(best, (time.perf_counter() - start) / calls)
+    return best
+
+
+def setups(quick: bool):
+    """(name, denoiser, sample shape, condition dim, steps list)."""
+    mlp = DQLMlp(x_dim=6, cond_dim=17, hidden_dim=256, n_layers=3).eval()
+    unet = ChiUNet1d(x_dim=6, cond_dim=17, model_dim=64, emb_dim=64, dim_mult=(1, 2, 4)).eval()
+    out = [("mlp b=1", mlp, (1, 6), [5, 50]), ("mlp b=256", mlp, (256, 6), [5, 50]),
+           ("unet1d h=16 b=1", unet, (1, 16, 6), [5, 50])]
+    return [(n, m, s, st[:1] if quick else st) for n, m, s, st in out]
+
+
+def families(denoiser, cond_dim: int):
+    enc = IdentityCondition(cond_dim)
+    rows = [("vp", VPDiffusion(denoiser, enc, discrete_steps=None), s) for s in VP_SOLVERS]
+    rows += [("edm", EDMDiffusion(denoiser, enc), s) for s in EDMDiffusion.solvers]
+    rows += [("flow", RectifiedFlow(denoiser, enc), "euler"), ("consistency", ConsistencyModel(denoiser, enc), "consistency")]
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--quick", action="store_true", help="first step count of each setup only")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    worst = 0.0
+    print(f"{'setup':18s} {'steps':>5s} {'family':12s} {'solver':18s} {'nfe':>4s} {'sample ms':>10s} "
+          f"{'forward ms':>10s} {'ratio':>6s}")
+    for name, denoiser, shape, step_list in setups(args.quick):
+        x = torch.randn(shape)
+        cond = torch.randn(shape[0], 17)
+        t = torch.full((shape[0],), 0.5)
+        with torch.no_grad():
+            for steps in step_list:
+                for family, model, solver in families(denoiser, 17):
+                    prior = torch.zeros(shape)
+                    nfe = model.sample(prior, solver, steps, condition=cond).nfe
+                    calls = max(2, int(2000 / (nfe * max(1, shape[0] // 16))))
+                    calls = min(calls, 200)
+                    forward = best_time(lambda: denoiser(x, t, cond), calls * nfe // 4 + 1, args.repeats)
+                    sample = best_time(lambda: model.sample(prior, solver, steps, condition=cond), max(1, calls // 4),
+                                       args.repeats)
+                    # re-time the forward right after, and keep the faster: both blocks see the same load
+                    forward = min(forward, best_time(lambda: denoiser(x, t, cond), calls * nfe // 4 + 1, args.repeats))
+                    ratio = sample / (nfe * forward)
+                    worst = max(worst, ratio)
+                    print(f"{name:18s} {steps:5d} {family:12s} {solver:18s} {nfe:4d} {1e3 * sample:10.3f} "
+                          f"{1e3 * forward:10.4f} {ratio:6.3f}", flush=True)
+    print(f"overhead: {worst:.3f}")
+
+
+if __name__ == "__main__":
+    main()
