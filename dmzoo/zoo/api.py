@@ -137,6 +137,15 @@ def stage_entry(export_dir: str | os.PathLike, folder: str | os.PathLike, name: 
     for file in (CONFIG_NAME, WEIGHTS_NAME, METRICS_NAME):
         if (export_dir / file).is_file():
             shutil.copyfile(export_dir / file, folder / file)
+    # without explicit defaults the card records the algorithm's own default sampling
+    sampling = config["params"].get("sampling") if isinstance(config.get("params"), dict) else None
+    if isinstance(sampling, dict):
+        if card.get("default_solver") is None and sampling.get("solver") is not None:
+            card["default_solver"] = str(sampling["solver"])
+        if card.get("default_steps") is None and sampling.get("steps") is not None:
+            card["default_steps"] = int(sampling["steps"])
+    if card.get("default_steps") is not None:
+        card["default_steps"] = int(card["default_steps"])
     write_card(folder, build_card(folder, name, config, **card))
     return folder
 
