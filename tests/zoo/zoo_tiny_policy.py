@@ -28,3 +28,18 @@ class TinyPolicy(nn.Module):
             raise ValueError(f"unknown solver {solver!r}")
         x = torch.as_tensor(np.asarray(obs), dtype=torch.float32) - self.obs_mean
         return (self.net(x) * (1.0 + self.SOLVERS.index(solver)) / steps).numpy()
+
+    # sampling options every agent was made with, so tests can check they reach the model
+    agent_requests: list = []
+
+    def make_agent(self, solver: str = "ddim", steps: int = 10):
+        TinyPolicy.agent_requests.append((solver, int(steps)))
+        return _TinyAgent(self, solver, int(steps))
+
+
+class _TinyAgent:
+    def __init__(self, policy: TinyPolicy, solver: str, steps: int):
+        self.policy, self.solver, self.steps = policy, solver, steps
+
+    def act(self, obs):
+        return self.policy.act(obs, solver=self.solver, steps=self.steps)
