@@ -130,8 +130,8 @@ class LocalZoo:
         """Publish the complete entry ``folder`` as a new revision of ``name`` and make it ``main``."""
         folder = Path(folder)
         verify_folder(folder)
-        if tag is not None and (not _TAG_RE.match(tag) or _REV_RE.match(tag)):
-            raise ValueError(f"invalid tag {tag!r}: expected letters, digits, '.', '_', '-', not a hex revision id")
+        if tag is not None and (not _TAG_RE.match(tag) or _REV_RE.match(tag) or tag == "main"):
+            raise ValueError(f"invalid tag {tag!r}: expected letters, digits, '.', '_', '-', not 'main' or a hex id")
         entry_dir = self._entry_dir(name)
         rev = revision_id(folder)
         target = entry_dir / "revisions" / rev
@@ -153,6 +153,14 @@ class LocalZoo:
             _write_text_atomic(entry_dir / "refs" / tag, rev + "\n")
         _write_text_atomic(entry_dir / "refs" / "main", rev + "\n")  # last: this is what makes the push visible
         return EntryRef(name, rev, target, "local")
+
+    def tag(self, name: str, tag: str, revision: str) -> None:
+        """Point ``refs/<tag>`` of ``name`` at an existing ``revision``."""
+        if not _TAG_RE.match(tag) or _REV_RE.match(tag) or tag == "main":
+            raise ValueError(f"invalid tag {tag!r}: expected letters, digits, '.', '_', '-', not 'main' or a hex id")
+        if revision not in self.revisions(name):
+            raise ValueError(f"{name!r} has no revision {revision!r}; known: {self.revisions(name)}")
+        _write_text_atomic(self._entry_dir(name) / "refs" / tag, revision + "\n")
 
     def has(self, name: str) -> bool:
         return (self._entry_dir(name) / "refs" / "main").is_file()
