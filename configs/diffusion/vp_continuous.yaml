@@ -1,0 +1,4 @@
+# VP diffusion in continuous time (DPM-Solver style), linear schedule.
+schedule: linear
+discrete_steps: null
+prediction: noise

@@ -1,0 +1,7 @@
+defaults:
+  - default
+  - _self_
+wandb:
+  project: dmzoo
+  name: null
+  offline: false

@@ -1,0 +1,3 @@
+# DiffusionBC defaults to Pearce_MLP.
+defaults:
+  - pearce_mlp
