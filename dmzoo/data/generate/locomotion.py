@@ -32,8 +32,17 @@ D4RL_REF_RETURNS = {
     "halfcheetah": (-280.178953, 12135.0),
     "walker2d": (1.629008, 4592.3),
 }
-# Alive bonus per step, removed from the search's reward (ARS's "shift"); HalfCheetah has none.
-REWARD_SHIFT = {"hopper": 1.0, "halfcheetah": 0.0, "walker2d": 1.0}
+# ARS settings per environment: the paper's V2-t hyper-parameters (Mania et al. 2018); the shift
+# is the alive bonus removed from the search's reward (HalfCheetah has none).
+ARS_CONFIGS = {
+    "hopper": ARSConfig(n_directions=8, top=4, step_size=0.01, noise=0.025, reward_shift=1.0),
+    "halfcheetah": ARSConfig(n_directions=32, top=4, step_size=0.02, noise=0.03, reward_shift=0.0),
+    "walker2d": ARSConfig(n_directions=40, top=30, step_size=0.03, noise=0.025, reward_shift=1.0),
+}
+# Restart a search stalled below this fraction of D4RL's expert return after 80 iterations; only
+# for Hopper, where a stall is a known failure (standing, then falling); elsewhere progress is slow
+# but steady, and a restart would throw it away.
+STALL_FRACTION = {"hopper": 0.3, "halfcheetah": 0.0, "walker2d": 0.0}
 KINDS = ("medium", "expert", "medium_replay")
 
 
@@ -140,14 +149,16 @@ def generate_locomotion(out: str | Path, *, env: str = "hopper", kind: str = "me
     if steps <= 0:
         raise ValueError(f"steps must be positive, got {steps}")
     out = Path(out)
-    cfg = ars_config or ARSConfig(reward_shift=REWARD_SHIFT[env] if env in REWARD_SHIFT else 1.0)
+    if env not in ENV_IDS:
+        raise ValueError(f"env must be one of {sorted(ENV_IDS)}, got {env!r}")
+    cfg = ars_config or ARS_CONFIGS[env]
     cache = Path(policy_cache) if policy_cache is not None else out.parent / f"{env}_ars_seed{seed}.npz"
     t0 = time.perf_counter()
     lo, hi = D4RL_REF_RETURNS.get(env, (0.0, 1.0))
     # Expert-level snapshot: stop searching once the policy reaches D4RL's expert return.
     snapshots = train_or_load_policies(env, cache, seed=seed, iterations=ars_iterations,
                                        cpu_budget_s=ars_cpu_budget_s, target_return=hi, config=cfg,
-                                       progress=progress)
+                                       stall_fraction=STALL_FRACTION[env], progress=progress)
     chosen, chosen_score = select_snapshot(env, snapshots, "expert" if kind == "expert" else "medium",
                                            medium_target=medium_target, action_noise=action_noise, seed=seed,
                                            horizon=cfg.horizon)
