@@ -91,6 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--from-store", type=Path, default=None,
                         help="pusht datasets only: re-label the episodes of an existing generated "
                              "PushT store with this observation variant instead of running the expert again")
+    parser.add_argument("--search-cpu-s", type=float, default=None,
+                        help="locomotion only: CPU seconds for the policy search (default 400)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--overwrite", action="store_true", help="replace an existing store")
     parser.add_argument("--no-resume", action="store_true", help="discard a partial store instead of continuing it")
@@ -108,6 +110,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: --steps applies to the locomotion datasets only, not {args.name!r}", file=sys.stderr)
             return 2
         kw["steps"] = args.steps
+    if args.search_cpu_s is not None:
+        if not is_locomotion:
+            print(f"error: --search-cpu-s applies to the locomotion datasets only, not {args.name!r}", file=sys.stderr)
+            return 2
+        kw["ars_cpu_budget_s"] = args.search_cpu_s
     if args.from_store is not None:
         if args.name not in ("pusht_state", "pusht_keypoints", "pusht_image"):
             print(f"error: --from-store applies to the pusht datasets, not {args.name!r}", file=sys.stderr)
