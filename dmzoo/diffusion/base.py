@@ -86,8 +86,11 @@ class SamplingContext:
     """Per-call sampling state shared by all solver loops of all families."""
 
     def __init__(self, model: "DiffusionModel", prior: torch.Tensor, condition: torch.Tensor | None,
-                 fix_mask: torch.Tensor | None, guidance: Guidance | None, generator: torch.Generator | None) -> None:
+                 fix_mask: torch.Tensor | None, guidance: Guidance | None, generator: torch.Generator | None,
+                 temperature: float = 1.0, return_trajectory: bool = False) -> None:
         self.model, self.shape, self.generator = model, prior.shape, generator
+        self.temperature = float(temperature)
+        self.trajectory: list[torch.Tensor] | None = [] if return_trajectory else None
         self.device, self.dtype = prior.device, prior.dtype
         guidance = guidance or Guidance()
         self.classifier, self.w_cg = guidance.classifier, float(guidance.w_cg)
@@ -162,13 +165,29 @@ class SamplingContext:
     def noise(self, *leading: int) -> torch.Tensor:
         return torch.randn(*leading, *self.shape, generator=self.generator, device=self.device, dtype=self.dtype)
 
+    def record(self, x: torch.Tensor) -> torch.Tensor:
+        """Keep ``x`` in the trajectory when one was requested; returns ``x``."""
+        if self.trajectory is not None:
+            self.trajectory.append(x)
+        return x
+
+    def result(self, x: torch.Tensor, nfe: int, log_p_time: float | None = None) -> SampleOutput:
+        log_p = None if log_p_time is None else self.final_log_p(x, log_p_time)
+        trajectory = torch.stack(self.trajectory) if self.trajectory is not None else None
+        return SampleOutput(x, log_p, trajectory, nfe)
+
 
 class DiffusionModel(nn.Module):
-    """Base of the diffusion families: a denoiser network, an optional condition encoder, option checks."""
+    """Base of the diffusion families: a denoiser network, an optional condition encoder, option checks,
+    and the sampling entry point; a family implements ``loss`` and ``_solve``."""
 
     solvers: tuple[str, ...] = ()
+    step_schedules: tuple[str, ...] = ("uniform",)  # the first is the default
+    default_solver: str = ""
+    default_steps: int = 10
     family: str = "diffusion"
     supports_classifier_guidance: bool = True
+    supports_diffusion_x: bool = True
 
     def __init__(self, denoiser: nn.Module, condition_encoder: nn.Module | None = None) -> None:
         super().__init__()
@@ -198,10 +217,49 @@ class DiffusionModel(nn.Module):
         if noise is not None and noise.shape != x0.shape:
             raise ValueError(f"noise of shape {tuple(noise.shape)} must match x0 of shape {tuple(x0.shape)}")
 
-    # ----------------------------------------------------------------- sampling helpers
+    # ----------------------------------------------------------------- sampling
+    def sample(self, prior: torch.Tensor, solver: str | None = None, steps: int | None = None,
+               condition: torch.Tensor | None = None, fix_mask: torch.Tensor | None = None,
+               guidance: Guidance | None = None, temperature: float = 1.0, diffusion_x_steps: int = 0,
+               warm_start: WarmStart | None = None, generator: torch.Generator | None = None,
+               step_schedule: str | None = None, enable_grad: bool = False, return_trajectory: bool = False,
+               noise: torch.Tensor | None = None) -> SampleOutput:
+        """Draw samples shaped like ``prior``; entries where ``fix_mask`` is 1 are copied from ``prior``.
+
+        ``solver``/``steps`` default to the family's (``default_solver``, ``default_steps``);
+        ``temperature`` scales the initial noise; ``noise`` replaces its standard-normal draw (the
+        source sample of a flow); ``warm_start`` starts from a previous sample noised to a level;
+        ``diffusion_x_steps`` adds denoising iterations at the last level; ``enable_grad`` keeps the
+        graph so a loss can back-propagate through the sampler (DQL).
+        """
+        solver = self.default_solver if solver is None else solver
+        steps = self.default_steps if steps is None else steps
+        step_schedule = self.step_schedules[0] if step_schedule is None else step_schedule
+        self.check_sampling_inputs(prior, solver, steps, fix_mask, guidance, temperature, diffusion_x_steps,
+                                   warm_start, noise, step_schedule)
+        with torch.set_grad_enabled(enable_grad):
+            ctx = SamplingContext(self, prior, condition, fix_mask, guidance, generator, temperature, return_trajectory)
+            if warm_start is not None and warm_start.level == 0.0:
+                return ctx.result(ctx.impose(warm_start.sample.clone()), 0)
+            z = ctx.noise() if noise is None else noise
+            if temperature != 1.0:
+                z = z * temperature
+            return self._solve(ctx, solver, steps, step_schedule, z, warm_start, diffusion_x_steps)
+
+    def _solve(self, ctx: SamplingContext, solver: str, steps: int, step_schedule: str, z: torch.Tensor,
+               warm_start: WarmStart | None, diffusion_x_steps: int) -> SampleOutput:
+        """Run the family's solver from the temperature-scaled initial draw ``z``."""
+        raise NotImplementedError
+
     def check_sampling_inputs(self, prior: torch.Tensor, solver: str, steps: int, fix_mask: torch.Tensor | None,
                               guidance: Guidance | None, temperature: float, diffusion_x_steps: int,
-                              warm_start: WarmStart | None, noise: torch.Tensor | None) -> None:
+                              warm_start: WarmStart | None, noise: torch.Tensor | None,
+                              step_schedule: str) -> None:
+        if step_schedule not in self.step_schedules:
+            raise ValueError(f"unknown step schedule {step_schedule!r} for {type(self).__name__}; "
+                             f"choose one of {list(self.step_schedules)}")
+        if diffusion_x_steps and not self.supports_diffusion_x:
+            raise ValueError(f"diffusion_x_steps is not defined for {type(self).__name__}")
         if solver not in self.solvers:
             raise ValueError(f"unknown solver {solver!r} for {type(self).__name__}; choose one of {list(self.solvers)}")
         if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:

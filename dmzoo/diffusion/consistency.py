@@ -17,7 +17,7 @@ import math
 import torch
 from torch import nn
 
-from .base import DiffusionModel, Guidance, SampleOutput, SamplingContext, WarmStart
+from .base import DiffusionModel, SampleOutput, SamplingContext, WarmStart
 from .edm import EDMDiffusion, karras_sigmas
 
 
@@ -25,8 +25,11 @@ class ConsistencyModel(DiffusionModel):
     """A consistency model sampled in ``steps`` network calls (1 = one-step generation)."""
 
     solvers = ("consistency",)
+    step_schedules = ("karras",)
+    default_solver, default_steps = "consistency", 1
     family = "consistency"
     supports_classifier_guidance = False
+    supports_diffusion_x = False  # f is idempotent at sigma_min
 
     def __init__(self, denoiser: nn.Module, condition_encoder: nn.Module | None = None, sigma_data: float = 0.5,
                  sigma_min: float = 0.002, sigma_max: float = 80.0, rho: float = 7.0, p_mean: float = -1.1,
@@ -138,40 +141,22 @@ class ConsistencyModel(DiffusionModel):
             target = target_model.consistency_fn(x_lo, lo, emb)
         return self._distance(self.consistency_fn(x_hi, hi, emb), target, fix_mask, loss_weight).mean()
 
-    def sample(self, prior: torch.Tensor, solver: str = "consistency", steps: int = 1,
-               condition: torch.Tensor | None = None, fix_mask: torch.Tensor | None = None,
-               guidance: Guidance | None = None, temperature: float = 1.0, diffusion_x_steps: int = 0,
-               warm_start: WarmStart | None = None, generator: torch.Generator | None = None,
-               enable_grad: bool = False, return_trajectory: bool = False,
-               noise: torch.Tensor | None = None) -> SampleOutput:
+    def _solve(self, ctx: SamplingContext, solver: str, steps: int, step_schedule: str, z: torch.Tensor,
+               warm_start: WarmStart | None, diffusion_x_steps: int) -> SampleOutput:
         """Multistep consistency sampling: denoise, re-noise to the next (lower) level, denoise again."""
-        self.check_sampling_inputs(prior, solver, steps, fix_mask, guidance, temperature, diffusion_x_steps,
-                                   warm_start, noise)
-        if diffusion_x_steps:
-            raise ValueError("diffusion_x_steps is not defined for consistency models (f is idempotent at sigma_min)")
-        with torch.set_grad_enabled(enable_grad):
-            ctx = SamplingContext(self, prior, condition, fix_mask, guidance, generator)
-            start = 1.0 if warm_start is None else warm_start.level
-            if warm_start is not None and start == 0.0:
-                return SampleOutput(ctx.impose(warm_start.sample.clone()))
-            a, b = self.sigma_max ** (1 / self.rho), self.sigma_min ** (1 / self.rho)
-            top = (b + start * (a - b)) ** self.rho
-            sigmas = karras_sigmas(steps, self.sigma_min, top, self.rho)[:-1]
-            z = ctx.noise(steps) if noise is None else torch.cat([noise[None], ctx.noise(steps - 1)])
-            x = z[0] * (sigmas[0] * temperature)
-            if warm_start is not None:
-                x = x + warm_start.sample
-            x = ctx.impose(x)
-            traj = [x] if return_trajectory else None
-            t_ins = ctx.times([math.log(s) / 4.0 for s in sigmas])
-            for k, sigma in enumerate(sigmas):
-                if k > 0:  # re-noise the current estimate to the next level
-                    x = ctx.impose(x.add(z[k], alpha=math.sqrt(max(sigma**2 - self.sigma_min**2, 0.0)) * temperature))
-                f = self._f(ctx, x, sigma, t_ins[k])
-                x = ctx.impose(f)
-                if traj is not None:
-                    traj.append(x)
-            return SampleOutput(x, None, torch.stack(traj) if traj is not None else None, steps)
+        start = 1.0 if warm_start is None else warm_start.level
+        a, b = self.sigma_max ** (1 / self.rho), self.sigma_min ** (1 / self.rho)
+        sigmas = karras_sigmas(steps, self.sigma_min, (b + start * (a - b)) ** self.rho, self.rho)[:-1]
+        x = z * sigmas[0] if warm_start is None else warm_start.sample + z * sigmas[0]
+        x = ctx.record(ctx.impose(x))
+        renoise = ctx.noise(steps - 1) if steps > 1 else None
+        t_ins = ctx.times([math.log(s) / 4.0 for s in sigmas])
+        for k, sigma in enumerate(sigmas):
+            if k > 0:  # re-noise the current estimate to the next level
+                scale = math.sqrt(max(sigma**2 - self.sigma_min**2, 0.0)) * ctx.temperature
+                x = ctx.impose(x.add(renoise[k - 1], alpha=scale))
+            x = ctx.record(ctx.impose(self._f(ctx, x, sigma, t_ins[k])))
+        return ctx.result(x, steps)
 
     def _f(self, ctx: SamplingContext, x: torch.Tensor, sigma: float, t_in: torch.Tensor) -> torch.Tensor:
         sd2 = self.sigma_data**2

@@ -14,7 +14,7 @@ import math
 import torch
 from torch import nn
 
-from .base import DiffusionModel, Guidance, SampleOutput, SamplingContext, WarmStart, reduce_loss
+from .base import DiffusionModel, SampleOutput, SamplingContext, WarmStart, reduce_loss
 
 
 def karras_sigmas(steps: int, sigma_min: float, sigma_max: float, rho: float) -> list[float]:
@@ -29,6 +29,8 @@ class EDMDiffusion(DiffusionModel):
     """EDM with ``euler`` (first order) and ``heun`` (second order, ``2 N - 1`` network calls) samplers."""
 
     solvers = ("euler", "heun")
+    step_schedules = ("karras",)
+    default_solver, default_steps = "heun", 18
     family = "edm"
 
     def __init__(self, denoiser: nn.Module, condition_encoder: nn.Module | None = None, sigma_data: float = 0.5,
@@ -85,54 +87,36 @@ class EDMDiffusion(DiffusionModel):
         top = (b + start * (a - b)) ** self.rho
         return karras_sigmas(steps, self.sigma_min, top, self.rho)
 
-    def sample(self, prior: torch.Tensor, solver: str = "heun", steps: int = 18, condition: torch.Tensor | None = None,
-               fix_mask: torch.Tensor | None = None, guidance: Guidance | None = None, temperature: float = 1.0,
-               diffusion_x_steps: int = 0, warm_start: WarmStart | None = None,
-               generator: torch.Generator | None = None, enable_grad: bool = False,
-               return_trajectory: bool = False, noise: torch.Tensor | None = None) -> SampleOutput:
-        """Integrate the probability-flow ODE from ``sigma_max`` (or a warm start) to 0; see ``VPDiffusion.sample``."""
-        self.check_sampling_inputs(prior, solver, steps, fix_mask, guidance, temperature, diffusion_x_steps,
-                                   warm_start, noise)
-        with torch.set_grad_enabled(enable_grad):
-            ctx = SamplingContext(self, prior, condition, fix_mask, guidance, generator)
-            start = 1.0 if warm_start is None else warm_start.level
-            if warm_start is not None and start == 0.0:
-                return SampleOutput(ctx.impose(warm_start.sample.clone()))
-            sigmas = self.sigmas(steps, start)
-            z0 = ctx.noise() if noise is None else noise
-            x = z0 * (sigmas[0] * temperature)
-            if warm_start is not None:
-                x = x + warm_start.sample
-            x = ctx.impose(x)
-            traj = [x] if return_trajectory else None
-            plan = list(range(steps)) + [steps - 1] * diffusion_x_steps  # Diffusion-X repeats the last step
-            nfe = 0
-            t_ins = ctx.times([self.c_noise(s) for s in sigmas[:-1]])
-            plain = ctx.classifier is None and self.x_min is None and self.x_max is None
-            for k, i in enumerate(plan):
-                s, t = sigmas[i], sigmas[i + 1]
+    def _solve(self, ctx: SamplingContext, solver: str, steps: int, step_schedule: str, z: torch.Tensor,
+               warm_start: WarmStart | None, diffusion_x_steps: int) -> SampleOutput:
+        """Integrate the probability-flow ODE from ``sigma_max`` (or a warm start) to 0."""
+        sigmas = self.sigmas(steps, 1.0 if warm_start is None else warm_start.level)
+        x = z * sigmas[0] if warm_start is None else warm_start.sample + z * sigmas[0]
+        x = ctx.record(ctx.impose(x))
+        plan = list(range(steps)) + [steps - 1] * diffusion_x_steps  # Diffusion-X repeats the last step
+        nfe = 0
+        t_ins = ctx.times([self.c_noise(s) for s in sigmas[:-1]])
+        plain = ctx.classifier is None and self.x_min is None and self.x_max is None
+        for k, i in enumerate(plan):
+            s, t = sigmas[i], sigmas[i + 1]
+            nfe += 1
+            if plain and (solver == "euler" or t == 0.0 or k >= steps):
+                # Euler with D = c_skip x + c_out F folded into two coefficients
+                w = 1.0 - t / s
+                out = ctx.network(x, t_ins[i], x * self.c_in(s))
+                x = ctx.record(ctx.impose(torch.add(x.mul(1.0 - w + w * self.c_skip(s)), out,
+                                                    alpha=w * self.c_out(s))))
+                continue
+            d = self._d(ctx, x, s, t_ins[i])
+            x_next = torch.lerp(x, d, 1.0 - t / s)  # Euler: x + (t - s) (x - D) / s
+            if solver == "heun" and t > 0.0 and k < steps:
+                d_next = self._d(ctx, ctx.impose(x_next), t, t_ins[i + 1])
                 nfe += 1
-                if plain and (solver == "euler" or t == 0.0 or k >= steps):
-                    # Euler with D = c_skip x + c_out F folded into two coefficients
-                    w = 1.0 - t / s
-                    out = ctx.network(x, t_ins[i], x * self.c_in(s))
-                    x = ctx.impose(torch.add(x.mul(1.0 - w + w * self.c_skip(s)), out, alpha=w * self.c_out(s)))
-                    if traj is not None:
-                        traj.append(x)
-                    continue
-                d = self._d(ctx, x, s, t_ins[i])
-                x_next = torch.lerp(x, d, 1.0 - t / s)  # Euler: x + (t - s) (x - D) / s
-                if solver == "heun" and t > 0.0 and k < steps:
-                    d_next = self._d(ctx, ctx.impose(x_next), t, t_ins[i + 1])
-                    nfe += 1
-                    # trapezoid on the slopes (x - D)/sigma at s and t
-                    slope = (x - d) / s + (x_next - d_next) / t
-                    x_next = x + (0.5 * (t - s)) * slope
-                x = ctx.impose(x_next)
-                if traj is not None:
-                    traj.append(x)
-            return SampleOutput(x, ctx.final_log_p(x, self.c_noise(sigmas[-2])),
-                                torch.stack(traj) if traj is not None else None, nfe)
+                # trapezoid on the slopes (x - D)/sigma at s and t
+                slope = (x - d) / s + (x_next - d_next) / t
+                x_next = x + (0.5 * (t - s)) * slope
+            x = ctx.record(ctx.impose(x_next))
+        return ctx.result(x, nfe, self.c_noise(sigmas[-2]))
 
     def _d(self, ctx: SamplingContext, x: torch.Tensor, sigma: float, t_in: torch.Tensor) -> torch.Tensor:
         """Guided, clipped ``D(x; sigma)`` at a scalar sigma."""

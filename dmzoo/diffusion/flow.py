@@ -11,7 +11,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .base import DiffusionModel, Guidance, SampleOutput, SamplingContext, WarmStart, reduce_loss
+from .base import DiffusionModel, SampleOutput, SamplingContext, WarmStart, reduce_loss
 from .timesteps import _distinct_levels
 
 
@@ -19,6 +19,7 @@ class RectifiedFlow(DiffusionModel):
     """Rectified flow with an Euler sampler; classifier-free guidance, masks, warm start, Diffusion-X."""
 
     solvers = ("euler",)
+    default_solver, default_steps = "euler", 10
     family = "rectified_flow"
     supports_classifier_guidance = False  # the score conversion is singular at t = 1
 
@@ -60,39 +61,24 @@ class RectifiedFlow(DiffusionModel):
         levels = _distinct_levels(torch.linspace(top, 1, steps, dtype=torch.float64), top)
         return (levels.to(torch.float64) / self.discrete_steps).tolist() + [0.0]
 
-    def sample(self, prior: torch.Tensor, solver: str = "euler", steps: int = 10, condition: torch.Tensor | None = None,
-               fix_mask: torch.Tensor | None = None, guidance: Guidance | None = None, temperature: float = 1.0,
-               diffusion_x_steps: int = 0, warm_start: WarmStart | None = None,
-               generator: torch.Generator | None = None, enable_grad: bool = False,
-               return_trajectory: bool = False, noise: torch.Tensor | None = None) -> SampleOutput:
+    def _solve(self, ctx: SamplingContext, solver: str, steps: int, step_schedule: str, z: torch.Tensor,
+               warm_start: WarmStart | None, diffusion_x_steps: int) -> SampleOutput:
         """Integrate from the source at ``t = 1`` (``noise``, or a Gaussian draw) to data at ``t = 0``."""
-        self.check_sampling_inputs(prior, solver, steps, fix_mask, guidance, temperature, diffusion_x_steps,
-                                   warm_start, noise)
-        with torch.set_grad_enabled(enable_grad):
-            ctx = SamplingContext(self, prior, condition, fix_mask, guidance, generator)
-            start = 1.0 if warm_start is None else warm_start.level
-            if warm_start is not None and start == 0.0:
-                return SampleOutput(ctx.impose(warm_start.sample.clone()))
-            times = self.times(steps, start)
-            x1 = ctx.noise() if noise is None else noise
-            x1 = x1 * temperature if temperature != 1.0 else x1
-            x = x1 if warm_start is None else torch.lerp(warm_start.sample, x1, times[0])
-            x = ctx.impose(x)
-            traj = [x] if return_trajectory else None
-            clip = self.x_min is not None or self.x_max is not None
-            t_ins = ctx.times(times[:-1])
-            plan = list(range(steps)) + [steps - 1] * diffusion_x_steps  # Diffusion-X repeats the last step
-            for k, i in enumerate(plan):
-                s, t = times[i], times[i + 1]
-                if k >= steps:  # Diffusion-X: place the sample at the last level's signal scale, denoise again
-                    x, t = x * (1.0 - s), 0.0
-                v = ctx.network(x, t_ins[i])
-                if clip:  # clip the implied data prediction x0 = x + s v, then recover v
-                    v = ((x + s * v).clamp(self.x_min, self.x_max) - x) / s
-                x = ctx.impose(x.add(v, alpha=s - t))
-                if traj is not None:
-                    traj.append(x)
-            return SampleOutput(x, None, torch.stack(traj) if traj is not None else None, len(plan))
+        times = self.times(steps, 1.0 if warm_start is None else warm_start.level)
+        x = z if warm_start is None else torch.lerp(warm_start.sample, z, times[0])
+        x = ctx.record(ctx.impose(x))
+        clip = self.x_min is not None or self.x_max is not None
+        t_ins = ctx.times(times[:-1])
+        plan = list(range(steps)) + [steps - 1] * diffusion_x_steps  # Diffusion-X repeats the last step
+        for k, i in enumerate(plan):
+            s, t = times[i], times[i + 1]
+            if k >= steps:  # Diffusion-X: place the sample at the last level's signal scale, denoise again
+                x, t = x * (1.0 - s), 0.0
+            v = ctx.network(x, t_ins[i])
+            if clip:  # clip the implied data prediction x0 = x + s v, then recover v
+                v = ((x + s * v).clamp(self.x_min, self.x_max) - x) / s
+            x = ctx.record(ctx.impose(x.add(v, alpha=s - t)))
+        return ctx.result(x, len(plan))
 
     @torch.no_grad()
     def reflow_pairs(self, prior: torch.Tensor, steps: int = 100, condition: torch.Tensor | None = None,

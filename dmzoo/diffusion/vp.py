@@ -26,9 +26,9 @@ import math
 import torch
 from torch import nn
 
-from .base import DiffusionModel, Guidance, SampleOutput, SamplingContext, WarmStart, reduce_loss
+from .base import DiffusionModel, SampleOutput, SamplingContext, WarmStart, reduce_loss
 from .schedules import DiscreteSchedule, NoiseSchedule, make_schedule
-from .timesteps import continuous_times, discrete_levels
+from .timesteps import STEP_SCHEDULES, continuous_times, discrete_levels
 
 VP_SOLVERS = ("ddpm", "ddim", "dpmsolver-1", "dpmsolver-2", "dpmsolver++1", "dpmsolver++2m",
               "sde-dpmsolver++1", "sde-dpmsolver++2m")
@@ -55,6 +55,8 @@ class VPDiffusion(DiffusionModel):
     """
 
     solvers = VP_SOLVERS
+    step_schedules = STEP_SCHEDULES
+    default_solver, default_steps = "ddim", 5
     family = "vp"
 
     def __init__(self, denoiser: nn.Module, condition_encoder: nn.Module | None = None,
@@ -158,32 +160,6 @@ class VPDiffusion(DiffusionModel):
         return reduce_loss((out - target) ** 2, fix_mask, loss_weight, reduction)
 
     # ------------------------------------------------------------------ sampling
-    def sample(self, prior: torch.Tensor, solver: str = "ddim", steps: int = 5, condition: torch.Tensor | None = None,
-               fix_mask: torch.Tensor | None = None, guidance: Guidance | None = None, temperature: float = 1.0,
-               diffusion_x_steps: int = 0, warm_start: WarmStart | None = None,
-               generator: torch.Generator | None = None, step_schedule: str = "uniform", enable_grad: bool = False,
-               return_trajectory: bool = False, noise: torch.Tensor | None = None) -> SampleOutput:
-        """Draw samples shaped like ``prior``; entries where ``fix_mask`` is 1 are copied from ``prior``.
-
-        ``noise`` replaces the initial standard-normal draw (it is still scaled by ``temperature``);
-        ``enable_grad`` keeps the graph so a loss can back-propagate through the sampler (DQL).
-        """
-        self.check_sampling_inputs(prior, solver, steps, fix_mask, guidance, temperature, diffusion_x_steps,
-                                   warm_start, noise)
-        with torch.set_grad_enabled(enable_grad):
-            ctx = SamplingContext(self, prior, condition, fix_mask, guidance, generator)
-            start = 1.0 if warm_start is None else warm_start.level
-            if warm_start is not None and start == 0.0:
-                return SampleOutput(ctx.impose(warm_start.sample.clone()))
-            grid = self.grid(steps, step_schedule, start)
-            z0 = ctx.noise() if noise is None else noise
-            if warm_start is None:
-                x = z0 * temperature if (temperature != 1.0 or noise is not None) else z0
-            else:
-                x = grid[0].alpha * warm_start.sample + grid[0].sigma * temperature * z0
-            x = ctx.impose(x)
-            return self._solve(ctx, x, grid, solver, diffusion_x_steps, return_trajectory)
-
     def _x0(self, ctx: SamplingContext, x: torch.Tensor, out: torch.Tensor, p: _Point, t_in: torch.Tensor) -> torch.Tensor:
         """The (guided, clipped) data prediction at grid point ``p``."""
         x0 = out if self.prediction == "data" else (x - p.sigma * out) / p.alpha
@@ -194,16 +170,17 @@ class VPDiffusion(DiffusionModel):
             x0 = x0.clamp(self.x_min, self.x_max)
         return x0
 
-    def _solve(self, ctx: SamplingContext, x: torch.Tensor, grid: list[_Point], solver: str, extra: int,
-               return_trajectory: bool) -> SampleOutput:
-        steps = len(grid) - 1
+    def _solve(self, ctx: SamplingContext, solver: str, steps: int, step_schedule: str, z: torch.Tensor,
+               warm_start: WarmStart | None, extra: int) -> SampleOutput:
+        grid = self.grid(steps, step_schedule, 1.0 if warm_start is None else warm_start.level)
+        x = z if warm_start is None else grid[0].alpha * warm_start.sample + grid[0].sigma * z
+        x = ctx.record(ctx.impose(x))
         stochastic = solver in _STOCHASTIC
         # Plain first-order solvers fold the x0 conversion into two host-side coefficients per step,
         # so each step costs the network call plus two tensor ops.
         fast = (solver in _FIRST_ORDER and ctx.classifier is None and self.x_min is None and self.x_max is None)
         t_ins = ctx.times([p.t for p in grid[:-1]])
         z = ctx.noise(steps) if stochastic else None
-        traj = [x] if return_trajectory else None
         x0_prev, h_prev, nfe = None, None, 0
         schedule = list(range(steps)) + [steps - 1] * extra  # Diffusion-X repeats the last step
         for k, i in enumerate(schedule):
@@ -211,10 +188,8 @@ class VPDiffusion(DiffusionModel):
             if k >= steps:
                 # Diffusion-X: the sample, at the last level's signal scale, is denoised again
                 x_in = x * s.alpha
-                x = ctx.impose(self._x0(ctx, x_in, ctx.network(x_in, t_ins[i]), s, t_ins[i]))
+                x = ctx.record(ctx.impose(self._x0(ctx, x_in, ctx.network(x_in, t_ins[i]), s, t_ins[i])))
                 nfe += 1
-                if traj is not None:
-                    traj.append(x)
                 continue
             eh = 0.0 if t.sigma == 0.0 else math.exp(s.lam - t.lam)  # e^{-h}
             out = ctx.network(x, t_ins[i])
@@ -252,7 +227,5 @@ class VPDiffusion(DiffusionModel):
                 x0_prev, h_prev = x0, t.lam - s.lam
             if c > 0.0:
                 x = x.add(z[k], alpha=c)
-            x = ctx.impose(x)
-            if traj is not None:
-                traj.append(x)
-        return SampleOutput(x, ctx.final_log_p(x, grid[-2].t), torch.stack(traj) if traj is not None else None, nfe)
+            x = ctx.record(ctx.impose(x))
+        return ctx.result(x, nfe, grid[-2].t)

@@ -191,8 +191,8 @@ def test_loss_masks_weights_and_reduction():
     assert float(model.loss(x0, loss_weight=torch.zeros(16, 2)).detach()) == 0.0
     assert model.loss(x0, reduction="none").shape == (16,)
     for m in (EDMDiffusion(TinyDenoiser()), RectifiedFlow(TinyDenoiser()), ConsistencyModel(TinyDenoiser())):
-        assert float(m.loss(x0, fix_mask=torch.ones(1, 2))) == 0.0
-        assert float(m.loss(x0)) > 0.0
+        assert float(m.loss(x0, fix_mask=torch.ones(1, 2)).detach()) == 0.0
+        assert float(m.loss(x0).detach()) > 0.0
 
 
 def test_consistency_training_curriculum():
