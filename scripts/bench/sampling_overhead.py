@@ -5,8 +5,8 @@ For each setup (an MLP denoiser for obs 17 / act 6 with 3 x 256 hidden layers at
 call and every solver of every family in the same run, and prints the ratio per solver. A ratio of
 1.00 means the sampler adds nothing; the last line is ``overhead: <worst ratio>``.
 
-Each number is the minimum over ``--repeats`` timed blocks (the minimum is the least disturbed by
-other processes), with torch restricted to one thread so the runs are comparable.
+Forward and sampling blocks alternate, and each number is the minimum over ``--repeats`` blocks (the
+least disturbed by other processes); torch runs on one thread so runs are comparable.
 
     python scripts/bench/sampling_overhead.py [--repeats 7] [--quick]
 """
@@ -22,16 +22,22 @@ from dmzoo.diffusion import VP_SOLVERS, ConsistencyModel, EDMDiffusion, Rectifie
 from dmzoo.nn import ChiUNet1d, DQLMlp, IdentityCondition
 
 
-def best_time(fn, calls: int, repeats: int) -> float:
-    """Seconds per call of ``fn``: the fastest of ``repeats`` blocks of ``calls`` calls."""
-    fn()  # warm-up
-    best = float("inf")
+def paired_times(forward, sample, forward_calls: int, sample_calls: int, repeats: int) -> tuple[float, float]:
+    """Seconds per call of ``forward`` and of ``sample``, timed in alternating blocks so both see the
+    same machine load; each is the fastest of ``repeats`` blocks."""
+    forward(), sample()  # warm-up
+    best_f = best_s = float("inf")
     for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(calls):
-            fn()
-        best = min(best, (time.perf_counter() - start) / calls)
-    return best
+        for fn, calls, is_forward in ((forward, forward_calls, True), (sample, sample_calls, False)):
+            start = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            per_call = (time.perf_counter() - start) / calls
+            if is_forward:
+                best_f = min(best_f, per_call)
+            else:
+                best_s = min(best_s, per_call)
+    return best_f, best_s
 
 
 def setups(quick: bool):
@@ -70,13 +76,11 @@ def main() -> None:
                 for family, model, solver in families(denoiser, 17):
                     prior = torch.zeros(shape)
                     nfe = model.sample(prior, solver, steps, condition=cond).nfe
-                    calls = max(2, int(2000 / (nfe * max(1, shape[0] // 16))))
-                    calls = min(calls, 200)
-                    forward = best_time(lambda: denoiser(x, t, cond), calls * nfe // 4 + 1, args.repeats)
-                    sample = best_time(lambda: model.sample(prior, solver, steps, condition=cond), max(1, calls // 4),
-                                       args.repeats)
-                    # re-time the forward right after, and keep the faster: both blocks see the same load
-                    forward = min(forward, best_time(lambda: denoiser(x, t, cond), calls * nfe // 4 + 1, args.repeats))
+                    # blocks of about the same length for the bare forward and for sampling
+                    sample_calls = max(2, min(40, int(400 / (nfe * max(1, shape[0] // 16)))))
+                    forward, sample = paired_times(lambda: denoiser(x, t, cond),
+                                                   lambda: model.sample(prior, solver, steps, condition=cond),
+                                                   sample_calls * nfe, sample_calls, args.repeats)
                     ratio = sample / (nfe * forward)
                     worst = max(worst, ratio)
                     print(f"{name:18s} {steps:5d} {family:12s} {solver:18s} {nfe:4d} {1e3 * sample:10.3f} "
