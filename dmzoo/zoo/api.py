@@ -134,9 +134,16 @@ def stage_entry(export_dir: str | os.PathLike, folder: str | os.PathLike, name: 
     export_dir, folder = Path(export_dir), Path(folder)
     config = read_config(export_dir)  # refuses a format this dmzoo cannot load
     folder.mkdir(parents=True, exist_ok=True)
-    for file in (CONFIG_NAME, WEIGHTS_NAME, METRICS_NAME):
-        if (export_dir / file).is_file():
-            shutil.copyfile(export_dir / file, folder / file)
+    for file in (CONFIG_NAME, WEIGHTS_NAME):
+        shutil.copyfile(export_dir / file, folder / file)
+    # training metrics: next to the export, or in the run folder that holds it (``dmzoo train``)
+    for candidate in (export_dir / METRICS_NAME, export_dir.parent / METRICS_NAME):
+        if candidate.is_file():
+            shutil.copyfile(candidate, folder / METRICS_NAME)
+            break
+    for key in ("task", "dataset"):  # ``dmzoo train`` records them in the export's config
+        if card.get(key) is None and isinstance(config.get(key), str):
+            card[key] = config[key]
     # without explicit defaults the card records the algorithm's own default sampling
     sampling = config["params"].get("sampling") if isinstance(config.get("params"), dict) else None
     if isinstance(sampling, dict):

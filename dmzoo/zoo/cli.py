@@ -192,3 +192,17 @@ def eval_main(argv: list[str]) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     return envs_eval_main(translated, load_agent=load_agent)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m dmzoo.zoo.cli {zoo,sweep,eval} ...``: the same commands without the project dispatcher."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    commands = {"zoo": zoo_main, "sweep": sweep_main, "eval": eval_main}
+    if not argv or argv[0] not in commands:
+        print("usage: python -m dmzoo.zoo.cli {zoo,sweep,eval} [key=value ...]", file=sys.stderr)
+        return 2
+    return commands[argv[0]](argv[1:])
+
+
+if __name__ == "__main__":
+    sys.exit(main())

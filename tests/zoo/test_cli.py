@@ -7,7 +7,7 @@ import torch
 from zoo_tiny_policy import TinyPolicy
 
 from dmzoo.algos import save_export
-from dmzoo.cli import main
+from dmzoo.zoo.cli import main
 from dmzoo.zoo.cli import eval_main
 
 TASK = "pointmaze-umaze"  # observation 6, action 2; episodes are cut to a few steps

@@ -170,7 +170,7 @@ def test_pull_over_loopback_hub(export_dir, sent, olah_hub, tmp_path, monkeypatc
     # the CLI path: HF_ENDPOINT from the environment, entry pulled into the local zoo
     env = {**os.environ, "HF_ENDPOINT": endpoint, "HF_HUB_CACHE": str(cache), "DMZOO_HOME": str(tmp_path / "home"),
            "HF_HUB_DISABLE_TELEMETRY": "1"}
-    out = subprocess.run([sys.executable, "-m", "dmzoo.cli", "zoo", "pull", f"hf://org/tiny@{rev1}"], env=env,
+    out = subprocess.run([sys.executable, "-m", "dmzoo.zoo.cli", "zoo", "pull", f"hf://org/tiny@{rev1}"], env=env,
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     monkeypatch.setenv("DMZOO_HOME", str(tmp_path / "home"))
