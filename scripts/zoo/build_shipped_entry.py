@@ -1,0 +1,107 @@
+"""Turn a trained run into an entry of the project's shipped zoo (``zoo_cards/<name>/``).
+
+Evaluates the run's exported (EMA) model on its task with every requested solver, from the same
+evaluation seeds, writes the model card (score of the default solver in ``model-index``, the full
+solver table in the card body, the training command and the dataset's data card) and places the
+entry in ``zoo_cards/<name>/`` through a temporary folder and a rename.
+
+    python scripts/zoo/build_shipped_entry.py --run RUN_DIR --name pusht-diffusion-policy \
+        --solvers ddim,ddpm --steps 5 --episodes 50 --command "dmzoo train experiment=dp_pusht_cpu ..."
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from dmzoo.algos.export import load_export, read_config
+from dmzoo.envs.agent import resolve_agent
+from dmzoo.envs.evaluate import evaluate
+from dmzoo.zoo.api import find_export, stage_entry
+from dmzoo.zoo.local import revision_id, shipped_zoo_root, verify_folder
+
+
+def data_card(dataset: str | None) -> dict | None:
+    """The generated store's data card (policy, episodes, steps, success), when the store is found."""
+    if not dataset:
+        return None
+    try:
+        from dmzoo.data.tasks import resolve_dataset
+    except ImportError:
+        return {"dataset": dataset}
+    try:
+        path = Path(resolve_dataset(dataset))
+    except (ValueError, FileNotFoundError):
+        return {"dataset": dataset}
+    card_file = path / "card.json"
+    if not card_file.is_file():
+        return {"dataset": dataset, "store": path.name}
+    card = json.loads(card_file.read_text())
+    keep = ("env_id", "policy", "seed", "episodes", "steps", "success_rate", "final_coverage_mean", "return_mean",
+            "obs_type")
+    return {"dataset": dataset, "store": path.name, **{k: card[k] for k in keep if k in card}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--run", required=True, help="run folder of `dmzoo train` (or an export folder)")
+    p.add_argument("--name", required=True, help="entry name in zoo_cards/")
+    p.add_argument("--solvers", default="ddim,ddpm", help="comma-separated; the first is the card's default")
+    p.add_argument("--steps", type=int, required=True, help="sampling steps of the evaluation (the card's default)")
+    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--num-envs", type=int, default=10)
+    p.add_argument("--seed", type=int, default=100000)
+    p.add_argument("--command", required=True, help="the training command, recorded in the card")
+    p.add_argument("--description", default="")
+    p.add_argument("--out", default=str(shipped_zoo_root()))
+    args = p.parse_args(argv)
+
+    export = find_export(args.run)
+    config = read_config(export)
+    module = load_export(export)
+    task = config.get("task")
+    if not task:
+        raise SystemExit(f"error: {export}/config.yaml records no task")
+    solvers = [s for s in args.solvers.split(",") if s]
+    table = []
+    for solver in solvers:
+        agent = resolve_agent(module, {"solver": solver, "steps": args.steps})
+        result = evaluate(agent, task, episodes=args.episodes, num_envs=args.num_envs, seed=args.seed, progress=False)
+        s = result.summary
+        table.append({"solver": solver, "steps": args.steps, **{k: float(s[k]) for k in
+                      ("score", "score_ci_low", "score_ci_high", "success_rate", "latency_ms")}})
+        print(f"{solver} x {args.steps}: score {s['score']:.3f} [{s['score_ci_low']:.3f}, {s['score_ci_high']:.3f}] "
+              f"success {s['success_rate']:.2f}", flush=True)
+    best = table[0]
+    evaluation = {"score": best["score"], "score_ci_low": best["score_ci_low"], "score_ci_high": best["score_ci_high"],
+                  "success_rate": best["success_rate"], "episodes": args.episodes, "solver": best["solver"],
+                  "steps": args.steps, "eval_seed": args.seed}
+    lines = [args.description.strip(), "", "Measured on this project's machine (CPU), same evaluation seeds per row:", "",
+             "| solver | steps | score | 95% CI | success |", "| --- | --- | --- | --- | --- |"]
+    lines += [f"| {r['solver']} | {r['steps']} | {r['score']:.3f} | [{r['score_ci_low']:.3f}, {r['score_ci_high']:.3f}] "
+              f"| {r['success_rate']:.2f} |" for r in table]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{args.name}.", dir=out))
+    try:
+        stage_entry(export, tmp, args.name, task=task, dataset=config.get("dataset"), evaluation=evaluation,
+                    default_solver=best["solver"], default_steps=args.steps, training_command=args.command,
+                    data_card=data_card(config.get("dataset")), description="\n".join(lines).strip())
+        verify_folder(tmp)
+        target = out / args.name
+        if target.exists():
+            shutil.rmtree(target)
+        tmp.rename(target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    print(f"wrote {target} (revision {revision_id(target)})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
