@@ -22,10 +22,10 @@ from typing import Any
 
 from dmzoo.algos.export import CONFIG_NAME, WEIGHTS_NAME, load_export, read_config
 
-from .card import build_card, card_summary, write_card
+from .card import build_card, card_summary, read_card, write_card
 from .entry import METRICS_NAME
 from .hub import HubZoo, check_repo_id
-from .local import EntryRef, LocalZoo, ShippedZoo, check_name, verify_folder
+from .local import EntryRef, LocalZoo, ShippedZoo, check_name, revision_id, verify_folder
 
 HUB_PREFIX = "hf://"
 
@@ -69,8 +69,6 @@ def resolve(source: str | os.PathLike, zoo: LocalZoo | None = None, shipped: Shi
     if src.kind == "hub":
         return (hub or HubZoo()).resolve(src.name, src.revision)
     if src.kind == "path":
-        from .local import revision_id
-
         verify_folder(src.name)
         return EntryRef(src.name, revision_id(src.name), Path(src.name), "path")
     zoo = zoo or LocalZoo()
@@ -92,8 +90,6 @@ def load(source: str | os.PathLike, map_location: str = "cpu", zoo: LocalZoo | N
     its family (the card's defaults are in ``module.zoo_entry["default_solver"|"default_steps"]``).
     """
     ref = resolve(source, zoo=zoo, hub=hub)
-    from .card import read_card
-
     meta = read_card(ref.path)
     module = load_export(ref.path, map_location=map_location)
     module.zoo_entry = {"name": ref.name, "revision": ref.revision, "source": ref.source, "path": str(ref.path),
@@ -182,8 +178,6 @@ def publish(export_dir: str | os.PathLike, name: str, zoo: str | LocalZoo | HubZ
 
 def list_entries(zoo: LocalZoo | None = None, shipped: ShippedZoo | None = None) -> list[dict[str, Any]]:
     """One row per entry of the local and shipped zoos: name, algorithm, task, score, size, revision."""
-    from .card import read_card
-
     zoo, shipped = zoo or LocalZoo(), shipped or ShippedZoo()
     rows = []
     for backend, names in ((zoo, zoo.names()), (shipped, [n for n in shipped.names() if not zoo.has(n)])):

@@ -111,8 +111,11 @@ def _run(fn, argv: list[str]) -> int:
     except (ValueError, FileNotFoundError, FileExistsError, ModuleNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    except OSError as err:  # network failures of the Hub backend
-        print(f"error: {type(err).__name__}: {err}", file=sys.stderr)
+    except Exception as err:  # network failures of the Hub backend (huggingface_hub / its HTTP client)
+        if type(err).__module__.split(".")[0] not in ("huggingface_hub", "httpx", "httpx2") and not isinstance(
+                err, OSError):
+            raise
+        print(f"error: {type(err).__name__}: {' '.join(str(err).split())}", file=sys.stderr)
         return 2
 
 
