@@ -15,7 +15,8 @@ from typing import Any
 
 import yaml
 
-EVAL_USAGE = ("usage: dmzoo eval model=RUN_OR_EXPORT_DIR [task=NAME] [solver=ddim] [steps=10] [episodes=50] "
+EVAL_USAGE = ("usage: dmzoo eval model=NAME|hf://ORG/NAME|RUN_OR_EXPORT_DIR [task=NAME] [solver=ddim] [steps=10] "
+              "[episodes=50] "
               "[num_envs=10] [seed=0] [temperature=1.0] [diffusion_x_steps=N] [w_cfg=W] [output=FILE.json] "
               "[video_dir=DIR] [progress=true] [torch_threads=1]")
 _EVAL_KEYS = {"model", "task", "solver", "steps", "episodes", "num_envs", "seed", "temperature", "diffusion_x_steps",
@@ -66,7 +67,7 @@ def eval_command(args: list[str]) -> int:
             import torch
 
             torch.set_num_threads(int(opts["torch_threads"]))  # small networks on a shared CPU: fewer is faster
-        from dmzoo.algos.loading import load_model
+        from dmzoo.zoo import load_model  # zoo names, hf://org/name, entry, run and export folders
         from dmzoo.envs import evaluate, get_task
         from dmzoo.envs.cli import summary_table, write_json
 
@@ -106,6 +107,18 @@ def _tasks(args: list[str]) -> int:
     return tasks_main(as_flags(args))
 
 
+def _zoo(args: list[str]) -> int:
+    from dmzoo.zoo.cli import zoo_main
+
+    return zoo_main(args)
+
+
+def _sweep(args: list[str]) -> int:
+    from dmzoo.zoo.cli import sweep_main
+
+    return sweep_main(args)
+
+
 def _train(args: list[str]) -> int:
     from dmzoo.train import main as train_main
 
@@ -117,6 +130,8 @@ COMMANDS: dict[str, tuple[Callable[[list[str]], int], str]] = {
     "eval": (eval_command, "evaluate a trained model by rollouts with any solver / step count"),
     "tasks": (_tasks, "list the registered evaluation tasks"),
     "data": (_data, "import, inspect and generate datasets"),
+    "zoo": (_zoo, "model zoo: list | pull NAME | push run=DIR name=NAME | card NAME"),
+    "sweep": (_sweep, "score vs sampling steps per solver (model=NAME solvers=[..] steps=[..])"),
 }
 
 

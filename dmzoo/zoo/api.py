@@ -23,7 +23,7 @@ from typing import Any
 from dmzoo.algos.export import CONFIG_NAME, WEIGHTS_NAME, load_export, read_config
 
 from .card import build_card, card_summary, read_card, write_card
-from .entry import METRICS_NAME
+from .entry import CARD_NAME, METRICS_NAME
 from .hub import HubZoo, check_repo_id
 from .local import EntryRef, LocalZoo, ShippedZoo, check_name, revision_id, verify_folder
 
@@ -95,6 +95,25 @@ def load(source: str | os.PathLike, map_location: str = "cpu", zoo: LocalZoo | N
     module.zoo_entry = {"name": ref.name, "revision": ref.revision, "source": ref.source, "path": str(ref.path),
                         **card_summary(meta)}
     return module
+
+
+def load_model(source: str | os.PathLike, map_location: str = "cpu") -> tuple[Any, dict[str, Any]]:
+    """``(module, export config)`` of any model source ``dmzoo eval`` takes.
+
+    A zoo name, ``hf://`` repository or entry folder (one with a model card) loads verified through
+    :func:`load`; a training run or bare export folder (no card yet) loads as
+    :func:`dmzoo.algos.loading.load_model` does. The config's ``task`` falls back to the card's.
+    """
+    path = Path(os.fspath(source)).expanduser()
+    if path.is_dir() and not (path / CARD_NAME).is_file():
+        from dmzoo.algos.loading import load_model as load_run
+
+        return load_run(path, map_location=map_location)
+    module = load(source, map_location=map_location)
+    config = read_config(module.zoo_entry["path"])
+    if not config.get("task") and module.zoo_entry.get("task"):
+        config["task"] = module.zoo_entry["task"]
+    return module, config
 
 
 def load_agent(source: str, sampling: dict[str, Any]) -> Any:

@@ -72,3 +72,18 @@ def test_eval_and_sweep_take_any_solver_and_steps(maze_export, zoo, capsys, tmp_
     md = (out / "sweep.md").read_text()
     assert "| ddpm |" in md and "5 steps" in md
     assert (out / "sweep.csv").read_text().splitlines()[0].startswith("solver,steps,score")
+
+
+def test_project_dispatcher_runs_zoo_sweep_and_eval_of_zoo_names(maze_export, zoo, capsys, tmp_path):
+    from dmzoo.cli import main as dmzoo_main
+
+    assert dmzoo_main(["zoo", "push", f"run={maze_export}", "name=org/tiny", f"task={TASK}"]) == 0
+    assert dmzoo_main(["zoo", "list"]) == 0
+    assert "org/tiny" in capsys.readouterr().out
+    TinyPolicy.agent_requests.clear()
+    assert dmzoo_main(["eval", "model=org/tiny", "solver=ddpm", "steps=2", "episodes=2", "num_envs=1",
+                       "max_episode_steps=3", "progress=false"]) == 0
+    assert TinyPolicy.agent_requests == [("ddpm", 2)]
+    assert dmzoo_main(["sweep", "model=org/tiny", "solvers=ddim", "steps=[1,4]", "episodes=1",
+                       "max_episode_steps=3", f"out={tmp_path / 's'}"]) == 0
+    assert (tmp_path / "s" / "sweep.png").is_file()

@@ -32,7 +32,7 @@ class TinyPolicy(nn.Module):
     # sampling options every agent was made with, so tests can check they reach the model
     agent_requests: list = []
 
-    def make_agent(self, solver: str = "ddim", steps: int = 10):
+    def make_agent(self, solver: str = "ddim", steps: int = 10, seed: int = 0):
         TinyPolicy.agent_requests.append((solver, int(steps)))
         return _TinyAgent(self, solver, int(steps))
 
@@ -40,6 +40,7 @@ class TinyPolicy(nn.Module):
 class _TinyAgent:
     def __init__(self, policy: TinyPolicy, solver: str, steps: int):
         self.policy, self.solver, self.steps = policy, solver, steps
+        self.sampling = {"solver": solver, "steps": steps}
 
     def act(self, obs):
         return self.policy.act(obs, solver=self.solver, steps=self.steps)
