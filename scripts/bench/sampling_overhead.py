@@ -8,7 +8,7 @@ call and every solver of every family in the same run, and prints the ratio per 
 Forward and sampling blocks alternate, and each number is the minimum over ``--repeats`` blocks (the
 least disturbed by other processes); torch runs on one thread so runs are comparable.
 
-    python scripts/bench/sampling_overhead.py [--repeats 7] [--quick]
+    python scripts/bench/sampling_overhead.py [--repeats 5] [--block-ms 40] [--quick]
 """
 
 from __future__ import annotations
@@ -59,7 +59,8 @@ def families(denoiser, cond_dim: int):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--block-ms", type=float, default=40.0, help="length of one timed block")
     parser.add_argument("--quick", action="store_true", help="first step count of each setup only")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -72,12 +73,13 @@ def main() -> None:
         cond = torch.randn(shape[0], 17)
         t = torch.full((shape[0],), 0.5)
         with torch.no_grad():
+            forward_estimate, _ = paired_times(lambda: denoiser(x, t, cond), lambda: None, 10, 1, 2)
             for steps in step_list:
                 for family, model, solver in families(denoiser, 17):
                     prior = torch.zeros(shape)
                     nfe = model.sample(prior, solver, steps, condition=cond).nfe
-                    # blocks of about the same length for the bare forward and for sampling
-                    sample_calls = max(2, min(40, int(400 / (nfe * max(1, shape[0] // 16)))))
+                    # blocks of about --block-ms for the bare forward and for sampling
+                    sample_calls = max(1, min(50, round(args.block_ms * 1e-3 / (nfe * forward_estimate))))
                     forward, sample = paired_times(lambda: denoiser(x, t, cond),
                                                    lambda: model.sample(prior, solver, steps, condition=cond),
                                                    sample_calls * nfe, sample_calls, args.repeats)
