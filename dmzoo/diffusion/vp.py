@@ -162,7 +162,7 @@ class VPDiffusion(DiffusionModel):
     # ------------------------------------------------------------------ sampling
     def _x0(self, ctx: SamplingContext, x: torch.Tensor, out: torch.Tensor, p: _Point, t_in: torch.Tensor) -> torch.Tensor:
         """The (guided, clipped) data prediction at grid point ``p``."""
-        x0 = out if self.prediction == "data" else (x - p.sigma * out) / p.alpha
+        x0 = out if self.prediction == "data" else torch.add(x, out, alpha=-p.sigma).mul_(1.0 / p.alpha)
         if ctx.classifier is not None and ctx.w_cg != 0.0:
             # eps <- eps - w sigma grad log p  <=>  x0 <- x0 + w sigma^2 / alpha grad log p
             x0 = x0 + ctx.classifier_grad(x, t_in) * (p.sigma**2 / p.alpha)
@@ -180,7 +180,7 @@ class VPDiffusion(DiffusionModel):
         # so each step costs the network call plus two tensor ops.
         fast = (solver in _FIRST_ORDER and ctx.classifier is None and self.x_min is None and self.x_max is None)
         t_ins = ctx.times([p.t for p in grid[:-1]])
-        z = ctx.noise(steps) if stochastic else None
+        z = ctx.noise(steps).unbind(0) if stochastic else None  # one draw for all steps
         x0_prev, h_prev, nfe = None, None, 0
         schedule = list(range(steps)) + [steps - 1] * extra  # Diffusion-X repeats the last step
         for k, i in enumerate(schedule):
