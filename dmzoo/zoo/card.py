@@ -38,7 +38,7 @@ def _card_body(name: str, dmzoo_meta: dict[str, Any], description: str) -> str:
     evaluation = dmzoo_meta.get("evaluation")
     if evaluation:
         lines += ["## Evaluation", "", "| metric | value |", "| --- | --- |"]
-        lines += [f"| {k} | {v} |" for k, v in evaluation.items()]
+        lines += [f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |" for k, v in evaluation.items()]
         lines.append("")
     if dmzoo_meta.get("training_command"):
         lines += ["## Training", "", "```", str(dmzoo_meta["training_command"]), "```", ""]
@@ -94,6 +94,7 @@ def write_card(folder: str | os.PathLike, text: str) -> Path:
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600; a card is as readable as the other files
         os.replace(tmp, folder / CARD_NAME)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

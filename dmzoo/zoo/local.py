@@ -143,6 +143,7 @@ class LocalZoo:
                     if file.name in ALLOWED_FILES:
                         shutil.copyfile(file, tmp / file.name)
                 verify_folder(tmp)  # the copy is what will be served: check it, not the source
+                os.chmod(tmp, 0o755)  # mkdtemp creates 0700
                 os.replace(tmp, target)
             except BaseException:
                 shutil.rmtree(tmp, ignore_errors=True)

@@ -92,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
                     default_solver=best["solver"], default_steps=args.steps, training_command=args.command,
                     data_card=data_card(config.get("dataset")), description="\n".join(lines).strip())
         verify_folder(tmp)
+        tmp.chmod(0o755)  # mkdtemp creates 0700
         target = out / args.name
         if target.exists():
             shutil.rmtree(target)

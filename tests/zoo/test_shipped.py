@@ -34,7 +34,7 @@ def test_shipped_entry_loads_and_resamples(name, monkeypatch, tmp_path):
     obs = np.stack([obs_space.sample() for _ in range(2)]).astype(np.float32)
     obs = np.repeat(obs[:, None], model.obs_steps, axis=1)
     actions = {}
-    for solver in ("ddim", "ddpm", "dpmsolver++"):
+    for solver in ("ddim", "ddpm", "dpmsolver++2m"):
         torch.manual_seed(0)
         a = model.make_agent(solver=solver, steps=3).act(obs)
         assert a.shape[0] == 2 and a.shape[-1] == act_space.shape[0] and np.isfinite(a).all()
