@@ -1,0 +1,164 @@
+"""Implicit Diffusion Q-Learning (Hansen-Estruch et al. 2023): a behaviour diffusion policy + an IQL critic.
+
+The actor is a plain behaviour-cloning diffusion model (``LNResnet``); it never sees Q. The
+critic is IQL's:
+
+* ``V`` fits an upper expectile (``iql_tau``) of the target twin's ``min(Q1', Q2')(s, a)`` over
+  dataset actions: ``L_V = |tau - 1(u < 0)| u^2`` with ``u = Q'(s, a) - V(s)``;
+* both online Qs regress ``r + gamma (1 - d) V(s')``;
+* the target twin follows by Polyak averaging.
+
+Inference draws ``candidates`` actions per state from the (EMA) behaviour policy and re-weights
+them by the advantage ``A = min(Q1', Q2')(s, a) - V(s)``: ``weight="expectile"`` uses
+``|tau - 1(A < 0)|`` (the implicit policy of the expectile critic), ``weight="softmax"`` uses
+``exp(beta A)``. ``selection="sample"`` draws one candidate with probability proportional to its
+weight (IDQL); ``"argmax"`` takes the highest-weighted one (ties broken by the larger advantage).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from dmzoo.nn import TwinQ, VNetwork
+
+from .offline_rl import (CRITIC_DEFAULTS, DIFFUSION_DEFAULTS, OfflineRLPolicy, build_action_diffusion,
+                         expectile_loss, frozen_copy, merged_options, polyak_update)
+from .registry import register_algorithm
+
+WEIGHTS = ("expectile", "softmax")
+SELECTIONS = ("sample", "argmax")
+
+
+def candidate_weights(adv: torch.Tensor, weight: str, iql_tau: float, beta: float) -> torch.Tensor:
+    """IDQL's unnormalised candidate weights from advantages ``(B, N)``."""
+    if weight == "expectile":
+        return torch.where(adv < 0, 1.0 - iql_tau, iql_tau).to(adv.dtype)
+    if weight == "softmax":
+        # shifted by the row maximum: same normalised weights, no overflow
+        return torch.exp(beta * (adv - adv.max(dim=1, keepdim=True).values))
+    raise ValueError(f"weight must be one of {WEIGHTS}, got {weight!r}")
+
+
+def select_candidates(candidates: torch.Tensor, weights: torch.Tensor, adv: torch.Tensor, selection: str,
+                      generator: torch.Generator | None = None) -> torch.Tensor:
+    """One row of ``candidates (B, N, A)`` per state, chosen by ``weights (B, N)``."""
+    if selection == "argmax":
+        top = weights == weights.max(dim=1, keepdim=True).values
+        idx = torch.where(top, adv, torch.full_like(adv, -torch.inf)).argmax(dim=1)
+    elif selection == "sample":
+        probs = (weights / weights.sum(dim=1, keepdim=True)).cpu()
+        gen = generator if generator is not None and generator.device.type == "cpu" else None
+        idx = torch.multinomial(probs, 1, generator=gen)[:, 0].to(candidates.device)
+    else:
+        raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
+    return candidates[torch.arange(candidates.shape[0], device=candidates.device), idx]
+
+
+@register_algorithm("idql")
+class IDQL(OfflineRLPolicy):
+    """IDQL; see the module docstring.
+
+    Args (beyond :class:`~dmzoo.algos.offline_rl.OfflineRLPolicy`'s):
+        network / network_params: the behaviour policy's denoiser (``LNResnet``).
+        diffusion: VP options (continuous time by default, so any step count samples).
+        critic: width options of the twin Q and V networks.
+        iql_tau: the expectile of the value fit (0.7 for locomotion).
+        tau: Polyak rate of the target twin.
+        ema_decay / ema_every / ema_start: the EMA behaviour policy.
+        sampling: ``solver``, ``steps``, ``temperature``, ``candidates``, ``weight``, ``beta``
+            (softmax inverse temperature), ``selection``.
+    """
+
+    default_network = "LNResnet"
+    default_sampling: dict[str, Any] = {"solver": "ddpm", "steps": 5, "temperature": 0.5, "candidates": 256,
+                                        "weight": "expectile", "beta": 10.0, "selection": "sample"}
+
+    def __init__(self, obs_dim: int, action_dim: int, network: str | None = None,
+                 network_params: Mapping[str, Any] | None = None, diffusion: Mapping[str, Any] | None = None,
+                 critic: Mapping[str, Any] | None = None, iql_tau: float = 0.7, tau: float = 0.005,
+                 ema_decay: float = 0.995, ema_every: int = 1, ema_start: int = 1000, discount: float = 0.99,
+                 optimizer: Mapping[str, Any] | None = None, sampling: Mapping[str, Any] | None = None,
+                 seed: int = 0) -> None:
+        super().__init__(obs_dim, action_dim, discount=discount, optimizer=optimizer, sampling=sampling, seed=seed)
+        s = self.sampling_defaults
+        if s["weight"] not in WEIGHTS or s["selection"] not in SELECTIONS:
+            raise ValueError(f"sampling.weight must be one of {WEIGHTS} and sampling.selection one of "
+                             f"{SELECTIONS}, got {s['weight']!r} and {s['selection']!r}")
+        if not 0.0 < iql_tau < 1.0:
+            raise ValueError(f"iql_tau must be in (0, 1), got {iql_tau}")
+        if ema_every < 1 or ema_start < 0:
+            raise ValueError(f"ema_every must be >= 1 and ema_start >= 0, got {ema_every} and {ema_start}")
+        self.network = network or self.default_network
+        self.network_params = dict(network_params or {})
+        self.diffusion_params = merged_options({**DIFFUSION_DEFAULTS, "discrete_steps": None}, diffusion, "diffusion")
+        self.critic_params = merged_options(CRITIC_DEFAULTS, critic, "critic")
+        self.iql_tau, self.tau = float(iql_tau), float(tau)
+        self.ema_decay, self.ema_every, self.ema_start = float(ema_decay), int(ema_every), int(ema_start)
+        self.save_hyperparameters(self.config_params())
+
+        self.actor = build_action_diffusion(self.network, self.network_params, obs_dim, action_dim,
+                                            self.diffusion_params)
+        self.actor_ema = frozen_copy(self.actor)
+        self.critic = TwinQ(obs_dim, action_dim, **self.critic_params)
+        self.value = VNetwork(obs_dim, **self.critic_params)
+
+    def config_params(self) -> dict[str, Any]:
+        return {**super().config_params(), "network": self.network, "network_params": dict(self.network_params),
+                "diffusion": dict(self.diffusion_params), "critic": dict(self.critic_params),
+                "iql_tau": self.iql_tau, "tau": self.tau, "ema_decay": self.ema_decay,
+                "ema_every": self.ema_every, "ema_start": self.ema_start}
+
+    def optimizer_groups(self) -> dict[str, Iterable[nn.Parameter]]:
+        return {"value": list(self.value.parameters()),
+                "critic": [p for p in self.critic.parameters() if p.requires_grad],
+                "actor": list(self.actor.parameters())}
+
+    # ------------------------------------------------------------------ training
+    def update(self, batch: Mapping[str, torch.Tensor], generator: torch.Generator) -> dict[str, torch.Tensor]:
+        opt, groups = self.optimizer_by_name(), self.optimizer_groups()
+        obs_n, next_obs_n = self.normalize_obs(batch["obs"]), self.normalize_obs(batch["next_obs"])
+        action = batch["action"].float()
+        reward, done = batch["reward"].reshape(-1), batch["terminal"].reshape(-1)
+
+        target_q = self.critic.target_min(obs_n, action)
+        value_loss = expectile_loss(target_q - self.value(obs_n), self.iql_tau)
+        self.step_optimizer(opt["value"], value_loss, groups["value"])
+
+        with torch.no_grad():
+            td = reward + self.discount * (1.0 - done) * self.value(next_obs_n)
+        q1, q2 = self.critic(obs_n, action)
+        critic_loss = F.mse_loss(q1, td) + F.mse_loss(q2, td)
+        self.step_optimizer(opt["critic"], critic_loss, groups["critic"])
+
+        bc_loss = self.actor.loss(action, condition=obs_n, generator=generator)
+        self.step_optimizer(opt["actor"], bc_loss, groups["actor"])
+
+        self.critic.update_target(self.tau)
+        n = int(self.updates) + 1
+        if n % self.ema_every == 0:
+            polyak_update(self.actor_ema, self.actor, 1.0 if n < self.ema_start else 1.0 - self.ema_decay)
+        return {"value_loss": value_loss.detach(), "critic_loss": critic_loss.detach(), "bc_loss": bc_loss.detach()}
+
+    # ------------------------------------------------------------------ inference
+    def advantages(self, obs_n: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """``min(Q1', Q2')(s, a) - V(s)`` for matching rows."""
+        return self.critic.target_min(obs_n, actions) - self.value(obs_n)
+
+    def sample_actions(self, obs: torch.Tensor, generator: torch.Generator | None = None, *, solver: str,
+                       steps: int, temperature: float, candidates: int, weight: str, beta: float,
+                       selection: str) -> torch.Tensor:
+        if candidates < 1:
+            raise ValueError(f"candidates must be >= 1, got {candidates}")
+        b, n = obs.shape[0], int(candidates)
+        rep = self.normalize_obs(obs).repeat_interleave(n, dim=0)
+        prior = torch.zeros(b * n, self.action_dim, device=obs.device)
+        acts = self.actor_ema.sample(prior, solver=solver, steps=int(steps), condition=rep,
+                                     temperature=float(temperature), generator=generator).x.clamp(-1.0, 1.0)
+        adv = self.advantages(rep, acts).reshape(b, n)
+        w = candidate_weights(adv, weight, self.iql_tau, float(beta))
+        return select_candidates(acts.reshape(b, n, self.action_dim), w, adv, selection, generator)
