@@ -90,6 +90,9 @@ def plot_sweep(rows: Sequence[dict[str, Any]], path: str | os.PathLike, title: s
         ax.plot(x, [r["score"] for r in pts], marker="o", label=solver)
         ax.fill_between(x, [r["score_ci_low"] for r in pts], [r["score_ci_high"] for r in pts], alpha=0.15)
     ax.set_xscale("log")
+    ticks = sorted({r["steps"] for r in rows})
+    ax.set_xticks(ticks, [str(t) for t in ticks])  # label the step counts swept, not powers of ten
+    ax.minorticks_off()
     ax.set_xlabel("sampling steps")
     ax.set_ylabel("score")
     ax.set_title(title)
