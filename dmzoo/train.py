@@ -110,7 +110,8 @@ def build_module(cfg: Mapping[str, Any], datamodule: Any | None = None) -> Any:
         raise ValueError(f"task {spec.name!r} has observation {spec.shape_meta['obs']}; expected one flat array")
     trainer_cfg = cfg["trainer"]
     optimizer = dict(algo.get("optimizer") or {})
-    optimizer.setdefault("total_steps", int(trainer_cfg.get("max_steps") or 1_000_000))
+    if optimizer.get("total_steps") is None:  # the cosine decay spans the whole run unless told otherwise
+        optimizer["total_steps"] = int(trainer_cfg.get("max_steps") or 1_000_000)
     params = {
         "obs_dim": int(obs_shape[0]), "action_dim": int(spec.action_shape[0]),
         "horizon": int(algo["horizon"]), "obs_steps": int(algo["obs_steps"]), "action_steps": int(algo["action_steps"]),
@@ -167,9 +168,11 @@ def build_loggers(cfg: Mapping[str, Any], run_dir: Path) -> list[Any]:
         raise ValueError(f"unknown loggers {unknown}; expected some of ['csv', 'tensorboard', 'wandb']")
     out: list[Any] = []
     if section.get("csv", True):
-        out.append(loggers.CSVLogger(str(run_dir), name="csv", version=""))
+        # version=None numbers the folders (csv/version_0, version_1 after a resume, ...): a fixed
+        # version would make the CSV writer delete the earlier run's metrics on resume
+        out.append(loggers.CSVLogger(str(run_dir), name="csv", version=None))
     if section.get("tensorboard", True):
-        out.append(loggers.TensorBoardLogger(str(run_dir), name="tensorboard", version="", default_hp_metric=False))
+        out.append(loggers.TensorBoardLogger(str(run_dir), name="tensorboard", version=None, default_hp_metric=False))
     if section.get("wandb"):
         out.append(loggers.WandbLogger(save_dir=str(run_dir), **dict(section["wandb"])))
     return out
@@ -206,9 +209,12 @@ def train(cfg: Any, run_dir: str | os.PathLike | None = None, resume: str | None
     from dmzoo.algos import save_export
 
     plain = _plain(cfg)
-    run_dir = Path(run_dir if run_dir is not None else os.environ.get(RUN_DIR_ENV) or plain.get("run_dir") or "runs/run")
+    # a DDP rank that Lightning re-launched from sys.argv re-composes the config (a new ${now:}); it
+    # takes the folder its launcher chose instead
+    inherited = os.environ.get(RUN_DIR_ENV) if os.environ.get("LOCAL_RANK", "0") != "0" else None
+    run_dir = Path(run_dir if run_dir is not None else inherited or plain.get("run_dir") or "runs/run")
     run_dir = run_dir.expanduser().absolute()
-    os.environ[RUN_DIR_ENV] = str(run_dir)  # DDP ranks re-launched from sys.argv must land in the same folder
+    os.environ[RUN_DIR_ENV] = str(run_dir)
     plain["run_dir"] = str(run_dir)
     resume = resume if resume is not None else plain.get("resume")
     if plain.get("torch_threads"):

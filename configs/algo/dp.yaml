@@ -12,6 +12,7 @@ optimizer:
   betas: [0.95, 0.999]
   warmup_steps: 500
   schedule: cosine
+  total_steps: null  # length of the cosine decay; null: trainer.max_steps
 sampling:
   solver: ddpm
   steps: ${task.sampling_steps}

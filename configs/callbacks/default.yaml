@@ -15,5 +15,6 @@ rollout:
   at_end: true
   episodes: 50
   num_envs: 10
+  max_episode_steps: null
   seed: 100000
   sampling: {}

@@ -173,6 +173,19 @@ class ActionChunkPolicy(L.LightningModule):
         # a fresh, deterministic stream per (seed, rank, step): resume-exact without saving RNG state
         return self._noise.manual_seed(((self.seed * 1_000_003 + rank) * 1_000_000_007 + step) % (2**63))
 
+    def on_train_start(self) -> None:
+        # a resumed run skips on_train_epoch_start for the epoch it resumes in
+        self.on_train_epoch_start()
+
+    def on_train_epoch_start(self) -> None:
+        # Lightning calls set_epoch on a loader's sampler and on batch_sampler.sampler, not on the
+        # batch sampler itself; EpochBatchSampler shuffles by its epoch, so set it here, or a resumed
+        # run would replay epoch 0's order instead of the order of the epoch it resumes in.
+        loader = self.trainer.train_dataloader
+        batch_sampler = getattr(loader, "batch_sampler", None)
+        if callable(getattr(batch_sampler, "set_epoch", None)):
+            batch_sampler.set_epoch(self.current_epoch)
+
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> torch.Tensor:
         loss = self.compute_loss(batch)
         self.log("train/loss", loss, prog_bar=True, batch_size=batch["action"].shape[0])
