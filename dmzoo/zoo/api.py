@@ -13,6 +13,7 @@ checked, and loads ``model.safetensors`` strictly.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import tempfile
@@ -144,6 +145,42 @@ def find_export(run_dir: str | os.PathLike) -> Path:
     return max(found, key=lambda p: (p / WEIGHTS_NAME).stat().st_mtime)
 
 
+def dataset_card(dataset: str | None) -> dict[str, Any] | None:
+    """The data card of a generated store (policy, episodes, steps, success) when the store is found."""
+    if not dataset:
+        return None
+    from dmzoo.data.tasks import resolve_dataset
+
+    try:
+        path = Path(resolve_dataset(dataset))
+    except (ValueError, FileNotFoundError):
+        return {"dataset": dataset}
+    card_file = path / "card.json"
+    if not card_file.is_file():
+        return {"dataset": dataset, "store": path.name}
+    card = json.loads(card_file.read_text())
+    keep = ("env_id", "policy", "seed", "episodes", "steps", "success_rate", "final_coverage_mean", "return_mean",
+            "obs_type")
+    return {"dataset": dataset, "store": path.name, **{k: card[k] for k in keep if k in card}}
+
+
+def _run_evaluation(metrics_file: Path) -> dict[str, Any] | None:
+    """The final rollout evaluation ``dmzoo train`` logged into ``metrics.json`` (``eval/...`` keys)."""
+    try:
+        metrics = json.loads(metrics_file.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(metrics, dict) or "eval/score" not in metrics:
+        return None
+    out = {k: float(metrics[f"eval/{k}"]) for k in ("score", "score_ci_low", "score_ci_high", "success_rate")
+           if f"eval/{k}" in metrics}
+    if "eval/episodes" in metrics:
+        out["episodes"] = int(metrics["eval/episodes"])
+    if "global_step" in metrics:
+        out["step"] = int(metrics["global_step"])
+    return out
+
+
 def stage_entry(export_dir: str | os.PathLike, folder: str | os.PathLike, name: str, **card: Any) -> Path:
     """Copy an export into ``folder`` and write its model card (``card``: see :func:`build_card`)."""
     export_dir, folder = Path(export_dir), Path(folder)
@@ -159,6 +196,10 @@ def stage_entry(export_dir: str | os.PathLike, folder: str | os.PathLike, name: 
     for key in ("task", "dataset"):  # ``dmzoo train`` records them in the export's config
         if card.get(key) is None and isinstance(config.get(key), str):
             card[key] = config[key]
+    if card.get("evaluation") is None and (folder / METRICS_NAME).is_file():
+        card["evaluation"] = _run_evaluation(folder / METRICS_NAME)
+    if card.get("data_card") is None:
+        card["data_card"] = dataset_card(card.get("dataset"))
     # without explicit defaults the card records the algorithm's own default sampling
     sampling = config["params"].get("sampling") if isinstance(config.get("params"), dict) else None
     if isinstance(sampling, dict):

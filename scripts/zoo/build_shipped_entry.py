@@ -12,7 +12,6 @@ entry in ``zoo_cards/<name>/`` through a temporary folder and a rename.
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import sys
 import tempfile
@@ -21,29 +20,8 @@ from pathlib import Path
 from dmzoo.algos.export import load_export, read_config
 from dmzoo.envs.agent import resolve_agent
 from dmzoo.envs.evaluate import evaluate
-from dmzoo.zoo.api import find_export, stage_entry
+from dmzoo.zoo.api import dataset_card, find_export, stage_entry
 from dmzoo.zoo.local import revision_id, shipped_zoo_root, verify_folder
-
-
-def data_card(dataset: str | None) -> dict | None:
-    """The generated store's data card (policy, episodes, steps, success), when the store is found."""
-    if not dataset:
-        return None
-    try:
-        from dmzoo.data.tasks import resolve_dataset
-    except ImportError:
-        return {"dataset": dataset}
-    try:
-        path = Path(resolve_dataset(dataset))
-    except (ValueError, FileNotFoundError):
-        return {"dataset": dataset}
-    card_file = path / "card.json"
-    if not card_file.is_file():
-        return {"dataset": dataset, "store": path.name}
-    card = json.loads(card_file.read_text())
-    keep = ("env_id", "policy", "seed", "episodes", "steps", "success_rate", "final_coverage_mean", "return_mean",
-            "obs_type")
-    return {"dataset": dataset, "store": path.name, **{k: card[k] for k in keep if k in card}}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -90,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         stage_entry(export, tmp, args.name, task=task, dataset=config.get("dataset"), evaluation=evaluation,
                     default_solver=best["solver"], default_steps=args.steps, training_command=args.command,
-                    data_card=data_card(config.get("dataset")), description="\n".join(lines).strip())
+                    data_card=dataset_card(config.get("dataset")), description="\n".join(lines).strip())
         verify_folder(tmp)
         tmp.chmod(0o755)  # mkdtemp creates 0700
         target = out / args.name

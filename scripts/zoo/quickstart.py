@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
           f"card score {entry['score']:.3f} with {entry['default_solver']} x {entry['default_steps']}")
 
     print("== 2. evaluate it with two solvers (same seeds)")
-    for solver in ("ddim", "dpmsolver++"):
+    for solver in ("ddim", "dpmsolver++2m"):
         start = time.perf_counter()
         agent = resolve_agent(model, {"solver": solver, "steps": int(entry["default_steps"])})
         s = evaluate(agent, entry["task"], episodes=args.episodes, num_envs=args.num_envs, seed=100000,

@@ -142,3 +142,19 @@ def test_list_entries(export_dir, zoo):
     assert set(rows) == {"tiny", "org/other"}
     assert rows["tiny"]["algorithm"] == "test-zoo-policy" and rows["tiny"]["score"] == 0.25
     assert rows["tiny"]["size"] > (export_dir / "model.safetensors").stat().st_size
+
+
+def test_run_folder_card_takes_task_score_and_defaults_from_the_run(zoo, tmp_path):
+    import json
+
+    run = tmp_path / "run"
+    save_export(TinyPolicy(), run / "export", extra_config={"task": "pusht", "dataset": "no-such-dataset"})
+    (run / "metrics.json").write_text(json.dumps({"global_step": 40, "eval/score": 0.625, "eval/score_ci_low": 0.5,
+                                                  "eval/score_ci_high": 0.75, "eval/episodes": 8.0}))
+    ref = dz.publish(run, "from-run")
+    block = dz.read_card(ref.path)["dmzoo"]
+    assert block["task"] == "pusht"
+    assert block["evaluation"] == {"score": 0.625, "score_ci_low": 0.5, "score_ci_high": 0.75, "episodes": 8,
+                                   "step": 40}
+    assert block["data_card"] == {"dataset": "no-such-dataset"}
+    assert set(block["files"]) == {"config.yaml", "model.safetensors", "metrics.json"}
