@@ -57,6 +57,18 @@ class SampleOutput:
     nfe: int = 0
 
 
+def _first_tensor(condition: "torch.Tensor | dict[str, torch.Tensor]") -> torch.Tensor:
+    """The condition itself, or the first array of a dict condition (images + low-dim observations)."""
+    return next(iter(condition.values())) if isinstance(condition, dict) else condition
+
+
+def _doubled(condition: "torch.Tensor | dict[str, torch.Tensor]") -> "torch.Tensor | dict[str, torch.Tensor]":
+    """The condition stacked twice along the batch (conditional and null rows of classifier-free guidance)."""
+    if isinstance(condition, dict):
+        return {k: torch.cat([v, v]) for k, v in condition.items()}
+    return torch.cat([condition, condition])
+
+
 def _check_broadcast(name: str, value: torch.Tensor | None, shape: torch.Size) -> None:
     if value is None:
         return
@@ -102,14 +114,15 @@ class SamplingContext:
             if model.condition_encoder is None:
                 raise ValueError("a condition was given but the model has no condition_encoder")
             batch = prior.shape[0]
-            if condition.shape[0] != batch:
-                raise ValueError(f"condition batch {condition.shape[0]} does not match the sample batch {batch}")
+            cond_batch = _first_tensor(condition).shape[0]
+            if cond_batch != batch:
+                raise ValueError(f"condition batch {cond_batch} does not match the sample batch {batch}")
             if self.w_cfg != 1.0:
                 # Conditional and unconditional rows in one network call; the null rows go through the
                 # same encoder path that condition dropout uses at training.
                 keep = torch.cat([torch.ones(batch, dtype=torch.bool, device=self.device),
                                   torch.zeros(batch, dtype=torch.bool, device=self.device)])
-                self.cond = model.condition_encoder(torch.cat([condition, condition]), keep)
+                self.cond = model.condition_encoder(_doubled(condition), keep)
                 self.cfg, self.rows = True, 2 * batch
             else:
                 self.cond = model.condition_encoder(condition)
@@ -205,7 +218,7 @@ class DiffusionModel(nn.Module):
         p = float(getattr(self.condition_encoder, "dropout", 0.0))
         if p <= 0.0:
             return self.condition_encoder(condition)
-        keep = torch.rand(batch, generator=generator, device=condition.device) >= p
+        keep = torch.rand(batch, generator=generator, device=_first_tensor(condition).device) >= p
         return self.condition_encoder(condition, keep)
 
     def check_training_inputs(self, x0: torch.Tensor, fix_mask: torch.Tensor | None,

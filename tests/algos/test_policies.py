@@ -120,3 +120,26 @@ def test_network_that_does_not_fit_the_horizon_is_rejected() -> None:
         DiffusionPolicy(OBS_DIM, ACT_DIM, network="Janner")
     with pytest.raises(ValueError, match="executed rows"):
         DiffusionPolicy(OBS_DIM, ACT_DIM, horizon=8, action_steps=8)
+
+
+def test_image_observations_train_and_act() -> None:
+    torch.manual_seed(0)
+    encoder = dict(embed_dim=16, feature_dim=8, crop_shape=[12, 12], widths=[4, 8], blocks=[1, 1], num_keypoints=4)
+    module = DiffusionPolicy(2, ACT_DIM, horizon=8, action_steps=4, obs_type="image", obs_encoder=encoder,
+                             network_params=dict(model_dim=8, emb_dim=8, dim_mult=[1, 2]),
+                             diffusion={"discrete_steps": 20})
+    rng = np.random.default_rng(0)
+    module.fit_normalizers(_Rows(rng.uniform(0, 512, (100, 2)), rng.uniform(LOW, HIGH, (100, ACT_DIM))))
+    g = torch.Generator().manual_seed(0)
+    image = torch.randint(0, 256, (4, 2, 1, 3, 16, 16), generator=g, dtype=torch.uint8)
+    data = {"obs": {"image": image, "lowdim": torch.rand(4, 2, 2, generator=g) * 512},
+            "action": torch.rand(4, 8, ACT_DIM, generator=g) * 512}
+    loss = module.compute_loss(data)
+    loss.backward()
+    assert torch.isfinite(loss) and module.model.condition_encoder.images is not None
+    module.eval()
+    # the environment's layout: (B, To, 3, h, w) images and agent_pos; classifier-free guidance batches dicts too
+    obs = {"image": image[:, :, 0].numpy(), "agent_pos": data["obs"]["lowdim"].numpy()}
+    for w_cfg in (1.0, 1.5):
+        actions = module.act(obs, solver="ddim", steps=2, w_cfg=w_cfg)
+        assert actions.shape == (4, 4, ACT_DIM) and actions.min() >= LOW and actions.max() <= HIGH
