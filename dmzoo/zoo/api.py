@@ -196,6 +196,9 @@ def stage_entry(export_dir: str | os.PathLike, folder: str | os.PathLike, name: 
     for key in ("task", "dataset"):  # ``dmzoo train`` records them in the export's config
         if card.get(key) is None and isinstance(config.get(key), str):
             card[key] = config[key]
+    eval_task = (config.get("eval") or {}).get("task") if isinstance(config.get("eval"), dict) else None
+    if card.get("task") is None and isinstance(eval_task, str):  # the offline-RL training script records it there
+        card["task"] = eval_task
     if card.get("evaluation") is None and (folder / METRICS_NAME).is_file():
         card["evaluation"] = _run_evaluation(folder / METRICS_NAME)
     if card.get("data_card") is None:

@@ -100,7 +100,10 @@ def _card(argv: list[str]) -> int:
     opts = parse_overrides(argv, {"name": REQUIRED}, "dmzoo zoo card", positional="name")
     src = parse_source(str(opts["name"]))
     # a Hub card is shown without downloading the weights
-    path = HubZoo().card_path(src.name, src.revision) if src.kind == "hub" else resolve(str(opts["name"])).path / CARD_NAME
+    if src.kind == "hub":
+        path = HubZoo().card_path(src.name, src.revision)
+    else:
+        path = resolve(str(opts["name"])).path / CARD_NAME
     print(Path(path).read_text(encoding="utf-8"))
     return 0
 

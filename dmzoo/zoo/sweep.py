@@ -65,7 +65,8 @@ def sweep_markdown(rows: Sequence[dict[str, Any]]) -> str:
         cells = []
         for n in steps:
             r = cell.get((solver, n))
-            cells.append("" if r is None else f"{fmt(r['score'])} [{fmt(r['score_ci_low'])}, {fmt(r['score_ci_high'])}]")
+            cells.append("" if r is None else
+                         f"{fmt(r['score'])} [{fmt(r['score_ci_low'])}, {fmt(r['score_ci_high'])}]")
         lines.append(f"| {solver} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

@@ -35,13 +35,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=100000)
     p.add_argument("--command", required=True, help="the training command, recorded in the card")
     p.add_argument("--description", default="")
+    p.add_argument("--task", help="evaluation task (default: the one the export records)")
+    p.add_argument("--dataset", help="training dataset (default: the one the export records)")
     p.add_argument("--out", default=str(shipped_zoo_root()))
     args = p.parse_args(argv)
 
     export = find_export(args.run)
     config = read_config(export)
     module = load_export(export)
-    task = config.get("task")
+    task = args.task or config.get("task") or (config.get("eval") or {}).get("task")
+    dataset = args.dataset or config.get("dataset")
     if not task:
         raise SystemExit(f"error: {export}/config.yaml records no task")
     solvers = [s for s in args.solvers.split(",") if s]
@@ -58,17 +61,19 @@ def main(argv: list[str] | None = None) -> int:
     evaluation = {"score": best["score"], "score_ci_low": best["score_ci_low"], "score_ci_high": best["score_ci_high"],
                   "success_rate": best["success_rate"], "episodes": args.episodes, "solver": best["solver"],
                   "steps": args.steps, "eval_seed": args.seed}
-    lines = [args.description.strip(), "", "Measured on this project's machine (CPU), same evaluation seeds per row:", "",
+    lines = [args.description.strip(), "",
+             "Measured on this project's machine (CPU), same evaluation seeds per row:", "",
              "| solver | steps | score | 95% CI | success |", "| --- | --- | --- | --- | --- |"]
-    lines += [f"| {r['solver']} | {r['steps']} | {r['score']:.3f} | [{r['score_ci_low']:.3f}, {r['score_ci_high']:.3f}] "
+    lines += [f"| {r['solver']} | {r['steps']} | {r['score']:.3f} | "
+              f"[{r['score_ci_low']:.3f}, {r['score_ci_high']:.3f}] "
               f"| {r['success_rate']:.2f} |" for r in table]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{args.name}.", dir=out))
     try:
-        stage_entry(export, tmp, args.name, task=task, dataset=config.get("dataset"), evaluation=evaluation,
+        stage_entry(export, tmp, args.name, task=task, dataset=dataset, evaluation=evaluation,
                     default_solver=best["solver"], default_steps=args.steps, training_command=args.command,
-                    data_card=dataset_card(config.get("dataset")), description="\n".join(lines).strip())
+                    data_card=dataset_card(dataset), description="\n".join(lines).strip())
         verify_folder(tmp)
         tmp.chmod(0o755)  # mkdtemp creates 0700
         target = out / args.name

@@ -106,8 +106,8 @@ def olah_hub(tmp_path):
     holder = {}
 
     def start():
-        holder["proc"] = subprocess.Popen([sys.executable, "-c", "from olah.server import cli; cli()", "-c", str(config)],
-                                          cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        command = [sys.executable, "-c", "from olah.server import cli; cli()", "-c", str(config)]
+        holder["proc"] = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         url = f"http://127.0.0.1:{port}"
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
