@@ -89,14 +89,17 @@ def test_losses_improve_on_a_tiny_batch(name: str) -> None:
 def test_resume_reproduces_the_straight_run(name: str, tmp_path) -> None:
     torch.manual_seed(0)
     straight = TINY[name]()
-    fit(straight, 8, n=128, batch_size=32)  # 4 batches per epoch; resume at an epoch boundary
+    # One batch per epoch: Lightning restarts a plain DataLoader from its first batch on resume, so the
+    # data order is the same either way and the test checks the module's own state (optimizers, EMA,
+    # targets, counters, noise streams).
+    fit(straight, 8, n=32, batch_size=32)
     torch.manual_seed(0)  # the same initial weights
     first = TINY[name]()
-    trainer = fit(first, 4, n=128, batch_size=32)
+    trainer = fit(first, 4, n=32, batch_size=32)
     ckpt = tmp_path / "half.ckpt"
     trainer.save_checkpoint(ckpt)
     resumed = TINY[name]()
-    fit(resumed, 8, ckpt_path=str(ckpt), n=128, batch_size=32)
+    fit(resumed, 8, ckpt_path=str(ckpt), n=32, batch_size=32)
     assert int(resumed.updates) == 8
     a, b = straight.state_dict(), resumed.state_dict()
     assert a.keys() == b.keys()
