@@ -95,6 +95,13 @@ def load(source: str | os.PathLike, map_location: str = "cpu", zoo: LocalZoo | N
     module = load_export(ref.path, map_location=map_location)
     module.zoo_entry = {"name": ref.name, "revision": ref.revision, "source": ref.source, "path": str(ref.path),
                         **card_summary(meta)}
+    # the card's default sampling (what its score was measured with) becomes the module's default,
+    # so act() / make_agent() without options sample the way the card describes
+    defaults = getattr(module, "sampling_defaults", None)
+    if isinstance(defaults, dict):
+        for key, card_key, kind in (("solver", "default_solver", str), ("steps", "default_steps", int)):
+            if key in defaults and module.zoo_entry.get(card_key) is not None:
+                defaults[key] = kind(module.zoo_entry[card_key])
     return module
 
 

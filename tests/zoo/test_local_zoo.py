@@ -158,3 +158,13 @@ def test_run_folder_card_takes_task_score_and_defaults_from_the_run(zoo, tmp_pat
                                    "step": 40}
     assert block["data_card"] == {"dataset": "no-such-dataset"}
     assert set(block["files"]) == {"config.yaml", "model.safetensors", "metrics.json"}
+
+
+def test_card_default_sampling_becomes_the_module_default(export_dir, zoo):
+    TinyPolicy.agent_requests.clear()
+    dz.publish(export_dir, "tiny", default_solver="ddpm", default_steps=7)
+    loaded = dz.load("tiny")
+    assert loaded.sampling_defaults == {"solver": "ddpm", "steps": 7}
+    loaded.make_agent()
+    assert TinyPolicy.agent_requests == [("ddpm", 7)]
+    assert TinyPolicy().sampling_defaults == {"solver": "ddim", "steps": 10}  # the class default is untouched

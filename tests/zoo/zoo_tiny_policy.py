@@ -18,6 +18,7 @@ class TinyPolicy(nn.Module):
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.net = nn.Linear(obs_dim, act_dim)
         self.register_buffer("obs_mean", torch.zeros(obs_dim))
+        self.sampling_defaults = {"solver": "ddim", "steps": 10}
 
     def config_params(self):
         return {"obs_dim": self.obs_dim, "act_dim": self.act_dim}
@@ -32,7 +33,9 @@ class TinyPolicy(nn.Module):
     # sampling options every agent was made with, so tests can check they reach the model
     agent_requests: list = []
 
-    def make_agent(self, solver: str = "ddim", steps: int = 10, seed: int = 0):
+    def make_agent(self, solver: str | None = None, steps: int | None = None, seed: int = 0):
+        solver = solver or self.sampling_defaults["solver"]
+        steps = steps or self.sampling_defaults["steps"]
         TinyPolicy.agent_requests.append((solver, int(steps)))
         return _TinyAgent(self, solver, int(steps))
 
