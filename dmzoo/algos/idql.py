@@ -138,11 +138,15 @@ class IDQL(OfflineRLPolicy):
         bc_loss = self.actor.loss(action, condition=obs_n, generator=generator)
         self.step_optimizer(opt["actor"], bc_loss, groups["actor"])
 
+        self.update_slow_copies()
+        return {"value_loss": value_loss.detach(), "critic_loss": critic_loss.detach(), "bc_loss": bc_loss.detach()}
+
+    def update_slow_copies(self) -> None:
+        """Target twin every iteration; EMA actor every ``ema_every`` (a copy during warm-up)."""
         self.critic.update_target(self.tau)
         n = int(self.updates) + 1
         if n % self.ema_every == 0:
             polyak_update(self.actor_ema, self.actor, 1.0 if n < self.ema_start else 1.0 - self.ema_decay)
-        return {"value_loss": value_loss.detach(), "critic_loss": critic_loss.detach(), "bc_loss": bc_loss.detach()}
 
     # ------------------------------------------------------------------ inference
     def advantages(self, obs_n: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:

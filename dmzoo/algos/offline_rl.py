@@ -174,6 +174,10 @@ class OfflineRLPolicy(L.LightningModule):
         return optimizers, schedulers
 
     def optimizer_by_name(self) -> dict[str, Any]:
+        if self._trainer is None:  # a plain loop (benchmarks): optimizers built once by configure_optimizers
+            if "_standalone_optimizers" not in self.__dict__:
+                self.__dict__["_standalone_optimizers"] = self.configure_optimizers()[0]
+            return dict(zip(self.optimizer_groups(), self.__dict__["_standalone_optimizers"]))
         opts = self.optimizers()
         opts = opts if isinstance(opts, list) else [opts]
         return dict(zip(self.optimizer_groups(), opts))
@@ -181,7 +185,10 @@ class OfflineRLPolicy(L.LightningModule):
     def step_optimizer(self, optimizer: Any, loss: torch.Tensor, params: Iterable[nn.Parameter]) -> None:
         """Zero, back-propagate (all-reduced under DDP), clip if configured, step."""
         optimizer.zero_grad(set_to_none=True)
-        self.manual_backward(loss)
+        if self._trainer is None:
+            loss.backward()
+        else:
+            self.manual_backward(loss)
         clip = float(self.optimizer_params["grad_norm"])
         if clip > 0:
             torch.nn.utils.clip_grad_norm_(list(params), clip)
@@ -202,6 +209,9 @@ class OfflineRLPolicy(L.LightningModule):
     def update(self, batch: Mapping[str, torch.Tensor], generator: torch.Generator) -> dict[str, torch.Tensor]:
         """One gradient iteration; returns scalars to log."""
         raise NotImplementedError
+
+    def update_slow_copies(self) -> None:
+        """Move the EMA / target copies after an iteration (algorithms that have them override this)."""
 
     def training_step(self, batch: Mapping[str, torch.Tensor], batch_idx: int) -> None:
         generator = self.step_generator()

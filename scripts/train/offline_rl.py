@@ -146,7 +146,7 @@ def evaluate_policy(module: Any, ev: dict[str, Any], episodes: int, seed: int, *
 
 
 def solver_study(export: Path, episodes: int, seed: int, solvers: list[str], steps: list[int],
-                 out: Path) -> dict[str, Any]:
+                 out: Path, candidates: int | None = None) -> dict[str, Any]:
     """Evaluate one checkpoint with every (solver, steps) pair; writes ``study.json`` and ``study.png``."""
     from dmzoo.algos.export import load_export, read_config
 
@@ -155,11 +155,13 @@ def solver_study(export: Path, episodes: int, seed: int, solvers: list[str], ste
     table: dict[str, dict[str, Any]] = {}
     for solver in solvers:
         for n in steps:
-            s = evaluate_policy(module, ev, episodes, seed, solver=solver, steps=n)
+            extra = {} if candidates is None else {"candidates": candidates}
+            s = evaluate_policy(module, ev, episodes, seed, solver=solver, steps=n, **extra)
             table.setdefault(solver, {})[str(n)] = {"score": s["score"], "stderr": s["score_stderr"]}
             print(f"{solver:>18s} steps={n:<3d} score {s['score']:6.1f} +- {s['score_stderr']:.1f}", flush=True)
     out.mkdir(parents=True, exist_ok=True)
-    _write_json(out / "study.json", {"export": str(export), "episodes": episodes, "table": table})
+    _write_json(out / "study.json", {"export": str(export), "episodes": episodes, "candidates": candidates,
+                                     "table": table})
     _plot_study(table, steps, out / "study.png")
     return table
 
@@ -208,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--study", type=Path, help="run the sampling-steps x solver study on this export folder")
     p.add_argument("--study-solvers", default="ddpm,ddim,sde-dpmsolver++1,dpmsolver++2m")
     p.add_argument("--study-steps", default="1,2,5,10,20")
+    p.add_argument("--study-candidates", type=int, help="candidates per state in the study (default: the model's)")
     args = p.parse_args(argv)
 
     import torch
@@ -216,7 +219,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.study is not None:
             solver_study(args.study, args.episodes or 10, 0, args.study_solvers.split(","),
-                         [int(s) for s in args.study_steps.split(",")], args.run_dir or args.study.parent)
+                         [int(s) for s in args.study_steps.split(",")], args.run_dir or args.study.parent,
+                         args.study_candidates)
             return 0
         cfg = load_config(args.algo, args.experiment, args.set)
         if args.dataset:
