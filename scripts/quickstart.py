@@ -26,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=30, help="expert demonstrations to generate")
     p.add_argument("--steps", type=int, default=800, help="gradient steps")
     p.add_argument("--eval-episodes", type=int, default=10)
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--threads", type=int, default=1, help="torch threads; 1 is fastest for this small network")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     out = Path(args.out).absolute()
