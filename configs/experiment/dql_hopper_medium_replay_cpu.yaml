@@ -1,0 +1,5 @@
+# CPU preset for this machine (one shared core): dql on the generated hopper_medium_replay data, short run.
+algo: dql
+dataset: hopper_medium_replay
+gradient_steps: 4000
+checkpoint_every: 1000
