@@ -96,3 +96,10 @@ def test_ddp_two_cpu_processes_keep_identical_weights(tiny_overrides, tmp_path) 
         assert torch.equal(ranks[0]["state"][key], ranks[1]["state"][key]), key
     # 3 steps moved the weights away from the initialisation (the test would pass vacuously otherwise)
     assert any(not torch.equal(ranks[0]["state"][k], ranks[0]["init"][k]) for k in ranks[0]["init"])
+
+
+def test_bf16_mixed_precision_is_selectable(tiny_overrides) -> None:
+    result = train(compose_config([*tiny_overrides, "trainer.max_steps=3", "trainer.precision=bf16-mixed"]))
+    assert result.metrics["global_step"] == 3 and np.isfinite(result.metrics["train/loss"])
+    weights = load_file(str(result.export_dir / "model.safetensors"))
+    assert all(v.dtype == torch.float32 for v in weights.values())  # autocast computes in bf16, weights stay fp32
