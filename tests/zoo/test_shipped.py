@@ -32,7 +32,8 @@ def test_shipped_entry_loads_and_resamples(name, monkeypatch, tmp_path):
         pytest.skip(f"{name} is not a policy")
     obs_space, act_space = task.spaces()
     obs = np.stack([obs_space.sample() for _ in range(2)]).astype(np.float32)
-    obs = np.repeat(obs[:, None], model.obs_steps, axis=1)
+    if getattr(model, "obs_steps", None):  # action-chunk policies take an observation history
+        obs = np.repeat(obs[:, None], model.obs_steps, axis=1)
     actions = {}
     for solver in ("ddim", "ddpm", "dpmsolver++2m"):
         torch.manual_seed(0)
