@@ -228,7 +228,7 @@ def train(cfg: Any, run_dir: str | os.PathLike | None = None, resume: str | None
     trainer_cfg = dict(plain["trainer"])
     try:
         trainer = L.Trainer(default_root_dir=str(run_dir), logger=build_loggers(plain, run_dir), callbacks=callbacks,
-                            deterministic=False, **trainer_cfg)
+                            **trainer_cfg)
     except TypeError as err:  # an unknown Trainer argument
         raise ValueError(f"invalid trainer config: {err}") from None
     if trainer.is_global_zero:

@@ -103,3 +103,15 @@ def test_bf16_mixed_precision_is_selectable(tiny_overrides) -> None:
     assert result.metrics["global_step"] == 3 and np.isfinite(result.metrics["train/loss"])
     weights = load_file(str(result.export_dir / "model.safetensors"))
     assert all(v.dtype == torch.float32 for v in weights.values())  # autocast computes in bf16, weights stay fp32
+
+
+def test_multirun_sweep_trains_one_folder_per_job(tiny_overrides, tmp_path) -> None:
+    overrides = [o for o in tiny_overrides if not o.startswith("run_dir=")]
+    proc = subprocess.run([sys.executable, "-m", "dmzoo.cli", "train", "-m", *overrides, "trainer.max_steps=2",
+                           "seed=0,1", f"hydra.sweep.dir={tmp_path / 'sweep'}"],
+                          capture_output=True, text=True, env=_env(), timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for job in ("0", "1"):
+        assert (tmp_path / "sweep" / job / "export" / "model.safetensors").is_file()
+    seeds = [(tmp_path / "sweep" / job / "config.yaml").read_text() for job in ("0", "1")]
+    assert "seed: 0" in seeds[0] and "seed: 1" in seeds[1]
