@@ -143,7 +143,9 @@ class IDQL(OfflineRLPolicy):
 
     def update_slow_copies(self) -> None:
         """Target twin every iteration; EMA actor every ``ema_every`` (a copy during warm-up)."""
-        self.critic.update_target(self.tau)
+        # TwinQ.update_target's per-tensor loop, fused (same arithmetic)
+        polyak_update(self.critic.q1_target, self.critic.q1, self.tau)
+        polyak_update(self.critic.q2_target, self.critic.q2, self.tau)
         n = int(self.updates) + 1
         if n % self.ema_every == 0:
             polyak_update(self.actor_ema, self.actor, 1.0 if n < self.ema_start else 1.0 - self.ema_decay)

@@ -63,9 +63,15 @@ def frozen_copy(module: nn.Module) -> nn.Module:
 
 @torch.no_grad()
 def polyak_update(target: nn.Module, online: nn.Module, tau: float) -> None:
-    """``target <- tau * online + (1 - tau) * target`` over parameters (buffers are copied)."""
-    for p_t, p in zip(target.parameters(), online.parameters()):
-        p_t.lerp_(p, tau)
+    """``target <- tau * online + (1 - tau) * target`` over parameters (buffers are copied).
+
+    One fused ``foreach`` call over all tensors: per-tensor ``lerp_`` calls cost about as much as a
+    small network's backward pass when the EMA runs every iteration (IDQL's LNResnet).
+    """
+    targets, onlines = list(target.parameters()), list(online.parameters())
+    if len(targets) != len(onlines):
+        raise ValueError(f"target has {len(targets)} parameters, online {len(onlines)}: not copies of one network")
+    torch._foreach_lerp_(targets, onlines, float(tau))
     for b_t, b in zip(target.buffers(), online.buffers()):
         b_t.copy_(b)
 
