@@ -6,7 +6,8 @@
 4. prints a results table.
 
 Everything goes under ``runs/quickstart/`` (``--out`` changes it); re-running reuses the dataset.
-The run is deliberately short (a few hundred gradient steps), so expect a policy that has learned
+The run is deliberately short (1 500 gradient steps, ~6 minutes in all on a busy 2-core CPU, where
+it scored about 0.3-0.4 on 10 episodes), so expect a policy that has learned
 to approach and push the block, not an expert: ``docs/results.md`` has the longer runs.
 """
 
@@ -24,7 +25,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description="dmzoo quickstart: data -> training -> rollouts -> table")
     p.add_argument("--out", default="runs/quickstart", help="folder for the dataset and the run")
     p.add_argument("--episodes", type=int, default=30, help="expert demonstrations to generate")
-    p.add_argument("--steps", type=int, default=800, help="gradient steps")
+    p.add_argument("--steps", type=int, default=1500, help="gradient steps")
     p.add_argument("--eval-episodes", type=int, default=10)
     p.add_argument("--threads", type=int, default=1, help="torch threads; 1 is fastest for this small network")
     args = p.parse_args(argv)
