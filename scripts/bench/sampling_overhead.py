@@ -5,8 +5,9 @@ For each setup (an MLP denoiser for obs 17 / act 6 with 3 x 256 hidden layers at
 call and every solver of every family in the same run, and prints the ratio per solver. A ratio of
 1.00 means the sampler adds nothing; the last line is ``overhead: <worst ratio>``.
 
-Forward and sampling blocks alternate, and each number is the minimum over ``--repeats`` blocks (the
-least disturbed by other processes); torch runs on one thread so runs are comparable.
+Forward and sampling blocks alternate, and each number is the minimum over ``--repeats`` blocks.
+Times are this thread's CPU time (torch runs on one thread), so other processes on a shared
+machine do not inflate one block more than another; the ratio is what the sampler costs.
 
     python scripts/bench/sampling_overhead.py [--repeats 5] [--block-ms 40] [--quick]
 """
@@ -29,10 +30,10 @@ def paired_times(forward, sample, forward_calls: int, sample_calls: int, repeats
     best_f = best_s = float("inf")
     for _ in range(repeats):
         for fn, calls, is_forward in ((forward, forward_calls, True), (sample, sample_calls, False)):
-            start = time.perf_counter()
+            start = time.thread_time()
             for _ in range(calls):
                 fn()
-            per_call = (time.perf_counter() - start) / calls
+            per_call = (time.thread_time() - start) / calls
             if is_forward:
                 best_f = min(best_f, per_call)
             else:
