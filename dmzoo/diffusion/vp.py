@@ -124,6 +124,16 @@ class VPDiffusion(DiffusionModel):
             cache[key] = self._make_grid(steps, step_schedule, start)
         return cache[key]
 
+    def midpoints(self, grid: list[_Point]) -> list[_Point | None]:
+        """DPM-Solver-2's intermediate point of each step (None for a step into clean data), cached."""
+        cache = self.__dict__.setdefault("_midpoint_cache", {})
+        key = id(grid)
+        if key not in cache or cache[key][0] is not grid:
+            if len(cache) > 64:
+                cache.clear()
+            cache[key] = (grid, [self._midpoint(s, t) if t.sigma > 0.0 else None for s, t in zip(grid[:-1], grid[1:])])
+        return cache[key][1]
+
     def _make_grid(self, steps: int, step_schedule: str, start: float) -> list[_Point]:
         if self.discrete:
             top = max(1, round(start * self.table.T))
@@ -180,6 +190,9 @@ class VPDiffusion(DiffusionModel):
         # so each step costs the network call plus two tensor ops.
         fast = (solver in _FIRST_ORDER and ctx.classifier is None and self.x_min is None and self.x_max is None)
         t_ins = ctx.times([p.t for p in grid[:-1]])
+        if solver == "dpmsolver-2":  # midpoints of every step but one into clean data, and their time inputs
+            mids = self.midpoints(grid)
+            t_mids = ctx.times([m.t if m is not None else 0.0 for m in mids])
         z = ctx.noise(steps).unbind(0) if stochastic else None  # one draw for all steps
         x0_prev, h_prev, nfe = None, None, 0
         schedule = list(range(steps)) + [steps - 1] * extra  # Diffusion-X repeats the last step
@@ -212,13 +225,12 @@ class VPDiffusion(DiffusionModel):
                     d = torch.lerp(x0, x0_prev, -0.5 / r)
                     x = torch.add(x.mul(a), d, alpha=b)
                 elif solver == "dpmsolver-2" and t.sigma > 0.0:
-                    m = self._midpoint(s, t)
+                    m = mids[i]
                     eps_s = (x - s.alpha * x0) / s.sigma
                     eh_half = math.exp(s.lam - m.lam)
                     u = x.mul(m.alpha / s.alpha).add_(eps_s, alpha=-m.sigma * (1.0 / eh_half - 1.0))
                     u = ctx.impose(u)
-                    t_mid = ctx.time(m.t)
-                    x0_m = self._x0(ctx, u, ctx.network(u, t_mid), m, t_mid)
+                    x0_m = self._x0(ctx, u, ctx.network(u, t_mids[i]), m, t_mids[i])
                     nfe += 1
                     eps_m = (u - m.alpha * x0_m) / m.sigma
                     x = x.mul(t.alpha / s.alpha).add_(eps_m, alpha=-t.sigma * (1.0 / eh - 1.0))

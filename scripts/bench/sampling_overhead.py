@@ -65,6 +65,10 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="first step count of each setup only")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    # An untrained network drives VP samples to extreme values whose activations underflow to
+    # denormal floats, which x86 CPUs process far more slowly; that cost belongs to the input, not to
+    # the sampler, so flush denormals to zero as a trained model's well-scaled inputs would.
+    torch.set_flush_denormal(True)
     torch.manual_seed(0)
     worst = 0.0
     print(f"{'setup':18s} {'steps':>5s} {'family':12s} {'solver':18s} {'nfe':>4s} {'sample ms':>10s} "
