@@ -190,10 +190,10 @@ class VPDiffusion(DiffusionModel):
         # so each step costs the network call plus two tensor ops.
         fast = (solver in _FIRST_ORDER and ctx.classifier is None and self.x_min is None and self.x_max is None)
         t_ins = ctx.times([p.t for p in grid[:-1]])
-        if solver == "dpmsolver-2":  # midpoints of every step but one into clean data, and their time inputs
+        if solver == "dpmsolver-2":  # midpoints of the steps (none for a step into clean data)
             mids = self.midpoints(grid)
             t_mids = ctx.times([m.t if m is not None else 0.0 for m in mids])
-        z = ctx.noise(steps).unbind(0) if stochastic else None  # one draw for all steps
+        step_noise = ctx.noise(steps).unbind(0) if stochastic else None  # one draw for all steps
         x0_prev, h_prev, nfe = None, None, 0
         schedule = list(range(steps)) + [steps - 1] * extra  # Diffusion-X repeats the last step
         for k, i in enumerate(schedule):
@@ -238,6 +238,6 @@ class VPDiffusion(DiffusionModel):
                     x = torch.add(x.mul(a), x0, alpha=b)
                 x0_prev, h_prev = x0, t.lam - s.lam
             if c > 0.0:
-                x = x.add(z[k], alpha=c)
+                x = x.add(step_noise[k], alpha=c)
             x = ctx.record(ctx.impose(x))
         return ctx.result(x, nfe, grid[-2].t)
