@@ -33,6 +33,7 @@ from dmzoo.data.normalizers import make_normalizer
 from dmzoo.diffusion import Guidance, VPDiffusion
 
 from .networks import build_policy_networks
+from .options import merged_options
 
 DIFFUSION_DEFAULTS: dict[str, Any] = {"schedule": "cosine", "discrete_steps": 100, "prediction": "noise"}
 SAMPLING_DEFAULTS: dict[str, Any] = {"solver": "ddpm", "steps": 5, "temperature": 1.0, "diffusion_x_steps": 0,
@@ -41,20 +42,12 @@ OPTIMIZER_DEFAULTS: dict[str, Any] = {"lr": 1e-4, "weight_decay": 1e-6, "betas":
                                       "warmup_steps": 500, "schedule": "cosine", "total_steps": 1_000_000}
 
 
-def _merged(defaults: Mapping[str, Any], given: Mapping[str, Any] | None, what: str) -> dict[str, Any]:
-    given = dict(given or {})
-    unknown = sorted(set(given) - set(defaults))
-    if unknown:
-        raise ValueError(f"unknown {what} option(s) {unknown}; expected some of {sorted(defaults)}")
-    return {**defaults, **given}
-
-
 class PolicyAgent:
     """An :class:`~dmzoo.envs.agent.Agent` that samples a policy with fixed options and its own generator."""
 
     def __init__(self, policy: "ActionChunkPolicy", seed: int = 0, **sampling: Any) -> None:
         self.policy = policy
-        self.sampling = _merged(policy.sampling_defaults, sampling, "sampling")
+        self.sampling = merged_options(policy.sampling_defaults, sampling, "sampling")
         self.n_obs_steps = policy.obs_steps
         self.n_action_steps = policy.action_steps
         self.seed = int(seed)
@@ -108,10 +101,10 @@ class ActionChunkPolicy(L.LightningModule):
         self.network = network or self.default_network
         self.network_params = dict(network_params or {})
         self.obs_encoder_params = dict(obs_encoder or {})
-        self.diffusion_params = _merged(DIFFUSION_DEFAULTS, diffusion, "diffusion")
-        self.sampling_defaults = _merged(SAMPLING_DEFAULTS, {**self.default_sampling, **dict(sampling or {})},
+        self.diffusion_params = merged_options(DIFFUSION_DEFAULTS, diffusion, "diffusion")
+        self.sampling_defaults = merged_options(SAMPLING_DEFAULTS, {**self.default_sampling, **dict(sampling or {})},
                                          "sampling")
-        self.optimizer_params = _merged(OPTIMIZER_DEFAULTS, optimizer, "optimizer")
+        self.optimizer_params = merged_options(OPTIMIZER_DEFAULTS, optimizer, "optimizer")
         self.normalizer_kind = normalizer
         self.seed = int(seed)
         self.save_hyperparameters(self.config_params())

@@ -27,7 +27,8 @@ from torch import nn
 from dmzoo.nn import TwinQ
 
 from .offline_rl import (CRITIC_DEFAULTS, DIFFUSION_DEFAULTS, OfflineRLPolicy, build_action_diffusion, frozen_copy,
-                         merged_options, polyak_update)
+                         polyak_update)
+from .options import merged_options, pick_rows, sample_index
 from .registry import register_algorithm
 
 SELECTIONS = ("argmax", "softmax")
@@ -39,12 +40,10 @@ def pick_by_q(candidates: torch.Tensor, q: torch.Tensor, selection: str,
     if selection == "argmax":
         idx = q.argmax(dim=1)
     elif selection == "softmax":
-        probs = F.softmax(q, dim=1)
-        idx = torch.multinomial(probs.cpu(), 1, generator=generator if generator is None or
-                                generator.device.type == "cpu" else None)[:, 0].to(q.device)
+        idx = sample_index(F.softmax(q, dim=1), generator)
     else:
         raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
-    return candidates[torch.arange(candidates.shape[0], device=candidates.device), idx]
+    return pick_rows(candidates, idx)
 
 
 @register_algorithm("dql")

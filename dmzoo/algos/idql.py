@@ -27,7 +27,8 @@ from torch import nn
 from dmzoo.nn import TwinQ, VNetwork
 
 from .offline_rl import (CRITIC_DEFAULTS, DIFFUSION_DEFAULTS, OfflineRLPolicy, build_action_diffusion,
-                         expectile_loss, frozen_copy, merged_options, polyak_update)
+                         expectile_loss, frozen_copy, polyak_update)
+from .options import merged_options, pick_rows, sample_index
 from .registry import register_algorithm
 
 WEIGHTS = ("expectile", "softmax")
@@ -51,12 +52,10 @@ def select_candidates(candidates: torch.Tensor, weights: torch.Tensor, adv: torc
         top = weights == weights.max(dim=1, keepdim=True).values
         idx = torch.where(top, adv, torch.full_like(adv, -torch.inf)).argmax(dim=1)
     elif selection == "sample":
-        probs = (weights / weights.sum(dim=1, keepdim=True)).cpu()
-        gen = generator if generator is not None and generator.device.type == "cpu" else None
-        idx = torch.multinomial(probs, 1, generator=gen)[:, 0].to(candidates.device)
+        idx = sample_index(weights / weights.sum(dim=1, keepdim=True), generator)
     else:
         raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
-    return candidates[torch.arange(candidates.shape[0], device=candidates.device), idx]
+    return pick_rows(candidates, idx)
 
 
 @register_algorithm("idql")

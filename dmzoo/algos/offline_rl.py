@@ -41,19 +41,12 @@ from dmzoo.diffusion import VPDiffusion
 from dmzoo.nn import build_denoiser
 from dmzoo.nn.base import IdentityCondition
 
+from .options import merged_options
+
 OPTIMIZER_DEFAULTS: dict[str, Any] = {"lr": 3e-4, "weight_decay": 0.0, "schedule": "cosine",
                                       "total_steps": 2_000_000, "grad_norm": 0.0}
 CRITIC_DEFAULTS: dict[str, Any] = {"hidden_dim": 256, "n_layers": 2, "act": "mish", "layer_norm": False}
 DIFFUSION_DEFAULTS: dict[str, Any] = {"schedule": "linear", "discrete_steps": 5, "prediction": "noise"}
-
-
-def merged_options(defaults: Mapping[str, Any], given: Mapping[str, Any] | None, what: str) -> dict[str, Any]:
-    """``defaults`` updated by ``given``; a key not in ``defaults`` is a ``ValueError`` (misspelt option)."""
-    given = dict(given or {})
-    unknown = sorted(set(given) - set(defaults))
-    if unknown:
-        raise ValueError(f"unknown {what} option(s) {unknown}; expected some of {sorted(defaults)}")
-    return {**defaults, **given}
 
 
 def frozen_copy(module: nn.Module) -> nn.Module:
