@@ -1,12 +1,9 @@
 """Implicit Diffusion Q-Learning (Hansen-Estruch et al. 2023): a behaviour diffusion policy + an IQL critic.
 
 The actor is a plain behaviour-cloning diffusion model (``LNResnet``); it never sees Q. The
-critic is IQL's:
-
-* ``V`` fits an upper expectile (``iql_tau``) of the target twin's ``min(Q1', Q2')(s, a)`` over
-  dataset actions: ``L_V = |tau - 1(u < 0)| u^2`` with ``u = Q'(s, a) - V(s)``;
-* both online Qs regress ``r + gamma (1 - d) V(s')``;
-* the target twin follows by Polyak averaging.
+critic is IQL's (:mod:`dmzoo.algos.iql_critic`: expectile V, Q regressing ``r + gamma V(s')``,
+Polyak target twin), trained alongside or loaded pretrained (``pretrained_critic``, frozen unless
+``freeze_critic=False``).
 
 Inference draws ``candidates`` actions per state from the (EMA) behaviour policy and re-weights
 them by the advantage ``A = min(Q1', Q2')(s, a) - V(s)``: ``weight="expectile"`` uses
@@ -21,13 +18,10 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
-from dmzoo.nn import TwinQ, VNetwork
-
-from .offline_rl import (CRITIC_DEFAULTS, DIFFUSION_DEFAULTS, OfflineRLPolicy, build_action_diffusion,
-                         expectile_loss, frozen_copy, polyak_update)
+from .iql_critic import IQLCriticMixin
+from .offline_rl import DIFFUSION_DEFAULTS, OfflineRLPolicy, build_action_diffusion, frozen_copy, polyak_update
 from .options import merged_options, pick_rows, sample_index
 from .registry import register_algorithm
 
@@ -59,7 +53,7 @@ def select_candidates(candidates: torch.Tensor, weights: torch.Tensor, adv: torc
 
 
 @register_algorithm("idql")
-class IDQL(OfflineRLPolicy):
+class IDQL(IQLCriticMixin, OfflineRLPolicy):
     """IDQL; see the module docstring.
 
     Args (beyond :class:`~dmzoo.algos.offline_rl.OfflineRLPolicy`'s):
@@ -69,6 +63,8 @@ class IDQL(OfflineRLPolicy):
         iql_tau: the expectile of the value fit (0.7 for locomotion).
         tau: Polyak rate of the target twin.
         ema_decay / ema_every / ema_start: the EMA behaviour policy.
+        pretrained_critic / freeze_critic: start from a pretrained IQL critic (export folder or zoo
+            name); ``freeze_critic`` defaults to "frozen iff pretrained".
         sampling: ``solver``, ``steps``, ``temperature``, ``candidates``, ``weight``, ``beta``
             (softmax inverse temperature), ``selection``.
     """
@@ -82,40 +78,32 @@ class IDQL(OfflineRLPolicy):
                  critic: Mapping[str, Any] | None = None, iql_tau: float = 0.7, tau: float = 0.005,
                  ema_decay: float = 0.995, ema_every: int = 1, ema_start: int = 1000, discount: float = 0.99,
                  optimizer: Mapping[str, Any] | None = None, sampling: Mapping[str, Any] | None = None,
-                 seed: int = 0) -> None:
+                 seed: int = 0, pretrained_critic: str | None = None, freeze_critic: bool | None = None) -> None:
         super().__init__(obs_dim, action_dim, discount=discount, optimizer=optimizer, sampling=sampling, seed=seed)
         s = self.sampling_defaults
         if s["weight"] not in WEIGHTS or s["selection"] not in SELECTIONS:
             raise ValueError(f"sampling.weight must be one of {WEIGHTS} and sampling.selection one of "
                              f"{SELECTIONS}, got {s['weight']!r} and {s['selection']!r}")
-        if not 0.0 < iql_tau < 1.0:
-            raise ValueError(f"iql_tau must be in (0, 1), got {iql_tau}")
         if ema_every < 1 or ema_start < 0:
             raise ValueError(f"ema_every must be >= 1 and ema_start >= 0, got {ema_every} and {ema_start}")
         self.network = network or self.default_network
         self.network_params = dict(network_params or {})
         self.diffusion_params = merged_options({**DIFFUSION_DEFAULTS, "discrete_steps": None}, diffusion, "diffusion")
-        self.critic_params = merged_options(CRITIC_DEFAULTS, critic, "critic")
-        self.iql_tau, self.tau = float(iql_tau), float(tau)
         self.ema_decay, self.ema_every, self.ema_start = float(ema_decay), int(ema_every), int(ema_start)
-        self.save_hyperparameters(self.config_params())
 
         self.actor = build_action_diffusion(self.network, self.network_params, obs_dim, action_dim,
                                             self.diffusion_params)
         self.actor_ema = frozen_copy(self.actor)
-        self.critic = TwinQ(obs_dim, action_dim, **self.critic_params)
-        self.value = VNetwork(obs_dim, **self.critic_params)
+        self.init_iql_critic(critic, iql_tau, tau, pretrained_critic, freeze_critic)
+        self.save_hyperparameters(self.config_params())
 
     def config_params(self) -> dict[str, Any]:
         return {**super().config_params(), "network": self.network, "network_params": dict(self.network_params),
-                "diffusion": dict(self.diffusion_params), "critic": dict(self.critic_params),
-                "iql_tau": self.iql_tau, "tau": self.tau, "ema_decay": self.ema_decay,
+                "diffusion": dict(self.diffusion_params), **self.iql_config(), "ema_decay": self.ema_decay,
                 "ema_every": self.ema_every, "ema_start": self.ema_start}
 
     def optimizer_groups(self) -> dict[str, Iterable[nn.Parameter]]:
-        return {"value": list(self.value.parameters()),
-                "critic": [p for p in self.critic.parameters() if p.requires_grad],
-                "actor": list(self.actor.parameters())}
+        return {**self.iql_optimizer_groups(), "actor": list(self.actor.parameters())}
 
     # ------------------------------------------------------------------ training
     def update(self, batch: Mapping[str, torch.Tensor], generator: torch.Generator) -> dict[str, torch.Tensor]:
@@ -124,36 +112,22 @@ class IDQL(OfflineRLPolicy):
         action = batch["action"].float()
         reward, done = batch["reward"].reshape(-1), batch["terminal"].reshape(-1)
 
-        target_q = self.critic.target_min(obs_n, action)
-        value_loss = expectile_loss(target_q - self.value(obs_n), self.iql_tau)
-        self.step_optimizer(opt["value"], value_loss, groups["value"])
-
-        with torch.no_grad():
-            td = reward + self.discount * (1.0 - done) * self.value(next_obs_n)
-        q1, q2 = self.critic(obs_n, action)
-        critic_loss = F.mse_loss(q1, td) + F.mse_loss(q2, td)
-        self.step_optimizer(opt["critic"], critic_loss, groups["critic"])
+        logs = self.iql_update(opt, groups, obs_n, action, reward, done, next_obs_n)
 
         bc_loss = self.actor.loss(action, condition=obs_n, generator=generator)
         self.step_optimizer(opt["actor"], bc_loss, groups["actor"])
 
         self.update_slow_copies()
-        return {"value_loss": value_loss.detach(), "critic_loss": critic_loss.detach(), "bc_loss": bc_loss.detach()}
+        return {**logs, "bc_loss": bc_loss.detach()}
 
     def update_slow_copies(self) -> None:
         """Target twin every iteration; EMA actor every ``ema_every`` (a copy during warm-up)."""
-        # TwinQ.update_target's per-tensor loop, fused (same arithmetic)
-        polyak_update(self.critic.q1_target, self.critic.q1, self.tau)
-        polyak_update(self.critic.q2_target, self.critic.q2, self.tau)
+        self.update_critic_targets()
         n = int(self.updates) + 1
         if n % self.ema_every == 0:
             polyak_update(self.actor_ema, self.actor, 1.0 if n < self.ema_start else 1.0 - self.ema_decay)
 
     # ------------------------------------------------------------------ inference
-    def advantages(self, obs_n: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """``min(Q1', Q2')(s, a) - V(s)`` for matching rows."""
-        return self.critic.target_min(obs_n, actions) - self.value(obs_n)
-
     def sample_actions(self, obs: torch.Tensor, generator: torch.Generator | None = None, *, solver: str,
                        steps: int, temperature: float, candidates: int, weight: str, beta: float,
                        selection: str) -> torch.Tensor:
