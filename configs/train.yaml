@@ -2,8 +2,8 @@
 defaults:
   - algo: dp
   # each algorithm's own default network (net/dp_default.yaml, ...); net=NAME picks another
-  - net: ${algo}_default
-  - diffusion: ddpm
+  - optional net: ${algo}_default
+  - optional diffusion: ${algo}_default
   - task: pusht
   - trainer: cpu
   - callbacks: default

@@ -18,11 +18,11 @@ import yaml
 EVAL_USAGE = ("usage: dmzoo eval model=NAME|hf://ORG/NAME|RUN_OR_EXPORT_DIR [task=NAME] [solver=ddim] [steps=10] "
               "[episodes=50] "
               "[num_envs=10] [seed=0] [temperature=1.0] [diffusion_x_steps=N] [w_cfg=W] [output=FILE.json] "
-              "[video_dir=DIR] [progress=true] [torch_threads=1]")
-_EVAL_KEYS = {"model", "task", "solver", "steps", "episodes", "num_envs", "seed", "temperature", "diffusion_x_steps",
-              "w_cfg", "step_schedule", "output", "video_dir", "progress", "vectorization", "max_episode_steps",
-              "torch_threads"}
-_SAMPLING_KEYS = ("solver", "steps", "temperature", "diffusion_x_steps", "w_cfg", "step_schedule")
+              "[video_dir=DIR] [progress=true] [torch_threads=1] [ANY_SAMPLING_OPTION=VALUE, e.g. candidates=16]")
+# the evaluation's own options; every other key is a sampling option of the model's make_agent()
+# (solver, steps, temperature, candidates, w_cg, warm_start, ...), which rejects the ones it lacks
+_EVAL_KEYS = {"model", "task", "episodes", "num_envs", "seed", "output", "video_dir", "progress", "vectorization",
+              "max_episode_steps", "torch_threads"}
 
 
 def parse_overrides(args: list[str], allowed: set[str] | None = None) -> dict[str, Any]:
@@ -60,7 +60,7 @@ def eval_command(args: list[str]) -> int:
         print(EVAL_USAGE)
         return 0 if args else 2
     try:
-        opts = parse_overrides(args, _EVAL_KEYS)
+        opts = parse_overrides(args)
         if "model" not in opts:
             raise ValueError("model=RUN_OR_EXPORT_DIR is required")
         if opts.get("torch_threads"):
@@ -76,7 +76,7 @@ def eval_command(args: list[str]) -> int:
         if not task_name:
             raise ValueError(f"the model in {opts['model']} does not record its task; pass task=NAME")
         task = get_task(task_name)
-        sampling = {k: opts[k] for k in _SAMPLING_KEYS if opts.get(k) is not None}
+        sampling = {k: v for k, v in opts.items() if k not in _EVAL_KEYS and v is not None}
         agent = module.make_agent(seed=int(opts.get("seed", 0)), **sampling)
         result = evaluate(agent, task, episodes=int(opts.get("episodes", 50)), num_envs=int(opts.get("num_envs", 10)),
                           seed=int(opts.get("seed", 0)), vectorization=str(opts.get("vectorization", "sync")),

@@ -75,55 +75,115 @@ def _plain(cfg: Any) -> dict[str, Any]:
         raise ValueError(f"a training config must be a mapping, got {type(cfg).__name__}")
     plain = dict(cfg)
     plain.pop("hydra", None)
-    for key in ("algo", "net", "diffusion", "task", "trainer"):
+    for key in ("algo", "task", "trainer"):
         if not isinstance(plain.get(key), Mapping):
             raise ValueError(f"training config lacks the {key!r} section (compose it with compose_config)")
     return plain
 
 
 # ---------------------------------------------------------------------------------- builders
+DATAMODULES = ("sequence", "transition", "trajectory")
+
+
+def _datamodule_kind(algo: Mapping[str, Any]) -> str:
+    kind = algo.get("datamodule") or _algorithm_class(algo).datamodule
+    if kind not in DATAMODULES:
+        raise ValueError(f"algo.datamodule={kind!r}; expected one of {list(DATAMODULES)}")
+    return kind
+
+
+def _algorithm_class(algo: Mapping[str, Any]) -> type:
+    from dmzoo.algos.registry import algorithm_class
+
+    if not algo.get("name"):
+        raise ValueError("the algo config lacks 'name' (the registered algorithm, e.g. algo=dp)")
+    return algorithm_class(str(algo["name"]))
+
+
 def build_datamodule(cfg: Mapping[str, Any]) -> Any:
-    """The task's ``SequenceDataModule`` with the algorithm's windows and batch size."""
-    from dmzoo.data import SequenceDataModule
+    """The algorithm's DataModule (``algo.datamodule``: sequence windows, transitions or trajectory segments)."""
+    from dmzoo.data import SequenceDataModule, TrajectoryDataModule, TransitionDataModule
 
     algo, task = cfg["algo"], cfg["task"]
-    data = dict(task.get("data") or {})
-    obs_key, action_key = task.get("obs_key", "obs"), task.get("action_key", "action")
-    key_map = {name: key for name, key in (("obs", obs_key), ("action", action_key)) if key != name}
-    return SequenceDataModule(task["dataset"], horizon=int(algo["horizon"]), obs_horizon=int(algo["obs_steps"]),
-                              action_horizon=int(algo["action_steps"]), batch_size=int(algo["batch_size"]),
-                              seed=int(cfg.get("seed", 0)), key_map=key_map or None, data_root=cfg.get("data_root"),
-                              **data)
+    kind = _datamodule_kind(algo)
+    # task.data first (split, workers, episode cap), then the algorithm's own options (horizon, rewards)
+    data = {**dict(task.get("data") or {}), **dict(algo.get("datamodule_params") or {})}
+    common = {"batch_size": int(algo["batch_size"]), "seed": int(cfg.get("seed", 0)), "data_root": cfg.get("data_root")}
+    if kind == "sequence":
+        obs_key, action_key = task.get("obs_key", "obs"), task.get("action_key", "action")
+        key_map = {name: key for name, key in (("obs", obs_key), ("action", action_key)) if key != name}
+        return SequenceDataModule(task["dataset"], horizon=int(algo["horizon"]), obs_horizon=int(algo["obs_steps"]),
+                                  action_horizon=int(algo["action_steps"]), key_map=key_map or None, **common, **data)
+    cls = TransitionDataModule if kind == "transition" else TrajectoryDataModule
+    try:
+        return cls(task["dataset"], **common, **data)
+    except TypeError as err:  # a misspelt DataModule option
+        raise ValueError(f"invalid datamodule options for {cls.__name__}: {err}") from None
 
 
-def build_module(cfg: Mapping[str, Any], datamodule: Any | None = None) -> Any:
-    """The registered algorithm ``algo.name`` with shapes from the task and normalisers fitted on the data."""
-    from dmzoo.algos import build_algorithm
+def _task_shapes(task: Mapping[str, Any]) -> tuple[Any, int, int]:
     from dmzoo.envs import get_task
 
-    algo, task = dict(cfg["algo"]), cfg["task"]
     spec = get_task(task["name"])
     if task.get("obs_type", "low_dim") != "low_dim":
         raise ValueError(f"task.obs_type={task.get('obs_type')!r}: the training CLI builds low-dim policies only")
     obs_shape = spec.shape_meta["obs"]["obs"]["shape"] if spec.array_obs else None
     if obs_shape is None or len(obs_shape) != 1:
         raise ValueError(f"task {spec.name!r} has observation {spec.shape_meta['obs']}; expected one flat array")
-    trainer_cfg = cfg["trainer"]
-    optimizer = dict(algo.get("optimizer") or {})
-    if optimizer.get("total_steps") is None:  # the cosine decay spans the whole run unless told otherwise
-        optimizer["total_steps"] = int(trainer_cfg.get("max_steps") or 1_000_000)
-    params = {
-        "obs_dim": int(obs_shape[0]), "action_dim": int(spec.action_shape[0]),
-        "horizon": int(algo["horizon"]), "obs_steps": int(algo["obs_steps"]), "action_steps": int(algo["action_steps"]),
-        "network": cfg["net"]["name"], "network_params": dict(cfg["net"].get("params") or {}),
-        "obs_encoder": dict(algo.get("obs_encoder") or {}), "diffusion": dict(cfg["diffusion"]),
-        "sampling": dict(algo.get("sampling") or {}), "optimizer": optimizer,
-        "normalizer": algo.get("normalizer", "minmax"), "seed": int(cfg.get("seed", 0)),
-    }
+    return spec, int(obs_shape[0]), int(spec.action_shape[0])
+
+
+def _generic_params(cls: type, cfg: Mapping[str, Any], obs_dim: int, action_dim: int) -> dict[str, Any]:
+    """Constructor arguments of a non-chunk algorithm: shapes, seed, the net / diffusion groups, ``algo.params``."""
+    import inspect
+
+    accepted = inspect.signature(cls.__init__).parameters
+    params: dict[str, Any] = {"obs_dim": obs_dim, "action_dim": action_dim, "seed": int(cfg.get("seed", 0))}
+    net = cfg.get("net")
+    if net and "network" in accepted:
+        params["network"] = net["name"]
+        params["network_params"] = dict(net.get("params") or {})
+    if cfg.get("diffusion") and "diffusion" in accepted:
+        params["diffusion"] = dict(cfg["diffusion"])
+    params.update(dict(cfg["algo"].get("params") or {}))
+    return params
+
+
+def build_module(cfg: Mapping[str, Any], datamodule: Any | None = None) -> Any:
+    """The registered algorithm ``algo.name`` with shapes from the task and normalisers fitted on the data.
+
+    Action-chunk policies (``datamodule: sequence``) take their horizons and sampling options from
+    the algo section; every other algorithm takes ``obs_dim``, ``action_dim``, ``seed``, the net and
+    diffusion groups (when its constructor has ``network`` / ``diffusion`` parameters) and
+    ``algo.params``. ``optimizer.total_steps`` defaults to ``trainer.max_steps`` (gradient iterations).
+    """
+    from dmzoo.algos import build_algorithm
+
+    algo, task = dict(cfg["algo"]), cfg["task"]
+    spec, obs_dim, action_dim = _task_shapes(task)
+    max_steps = int(cfg["trainer"].get("max_steps") or 1_000_000)
+    if _datamodule_kind(algo) == "sequence":
+        if not cfg.get("net"):
+            raise ValueError(f"algo {algo['name']!r} needs a network: pass net=NAME (configs/net/)")
+        params = {
+            "obs_dim": obs_dim, "action_dim": action_dim,
+            "horizon": int(algo["horizon"]), "obs_steps": int(algo["obs_steps"]),
+            "action_steps": int(algo["action_steps"]),
+            "network": cfg["net"]["name"], "network_params": dict(cfg["net"].get("params") or {}),
+            "obs_encoder": dict(algo.get("obs_encoder") or {}), "diffusion": dict(cfg.get("diffusion") or {}),
+            "sampling": dict(algo.get("sampling") or {}), "optimizer": dict(algo.get("optimizer") or {}),
+            "normalizer": algo.get("normalizer", "minmax"), "seed": int(cfg.get("seed", 0)),
+        }
+    else:
+        params = _generic_params(_algorithm_class(algo), cfg, obs_dim, action_dim)
+        params["optimizer"] = dict(params.get("optimizer") or {})
+    if params["optimizer"].get("total_steps") is None:  # the cosine decay spans the whole run unless told otherwise
+        params["optimizer"]["total_steps"] = max_steps
     module = build_algorithm(algo["name"], params)
     if datamodule is not None:
+        datamodule.setup("fit")
         dims = datamodule.dims()
-        for key, want in (("obs", params["obs_dim"]), ("action", params["action_dim"])):
+        for key, want in (("obs", obs_dim), ("action", action_dim)):
             got = dims[key]
             if math.prod(got) != want:
                 raise ValueError(f"dataset {datamodule.path} has {key} of per-step shape {got}, but task "
@@ -132,27 +192,54 @@ def build_module(cfg: Mapping[str, Any], datamodule: Any | None = None) -> Any:
     return module
 
 
-def build_callbacks(cfg: Mapping[str, Any], run_dir: Path) -> list[Any]:
-    """EMA, checkpointing and rollout evaluation, as configured (a ``null`` section disables one)."""
+def optimizer_steps_per_batch(module: Any) -> int:
+    """Optimizer steps per gradient iteration: Lightning's ``global_step`` counts each of them."""
+    groups = getattr(module, "optimizer_groups", None)
+    return len(groups()) if callable(groups) else 1
+
+
+def build_callbacks(cfg: Mapping[str, Any], run_dir: Path, module: Any | None = None) -> list[Any]:
+    """EMA, checkpointing, rollout evaluation and zoo pushes, as configured (a ``null`` section disables one).
+
+    Step counts in the config are gradient iterations (batches); for a module with several
+    optimizers they are converted to Lightning's ``global_step``, which counts each optimizer step.
+    A module that keeps its own EMA copies (``weight_averaging = "internal"``) gets no EMA callback.
+    """
     from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint
 
     from dmzoo.callbacks import EMA, RolloutEvaluation
+    from dmzoo.callbacks.zoo_push import ZooPush
 
     section = dict(cfg.get("callbacks") or {})
-    unknown = sorted(set(section) - {"ema", "checkpoint", "rollout"})
+    known = ["checkpoint", "ema", "rollout", "zoo_push"]
+    unknown = sorted(set(section) - set(known))
     if unknown:
-        raise ValueError(f"unknown callbacks {unknown}; expected some of ['checkpoint', 'ema', 'rollout']")
+        raise ValueError(f"unknown callbacks {unknown}; expected some of {known}")
+    per_batch = optimizer_steps_per_batch(module) if module is not None else 1
+    internal_ema = getattr(module, "weight_averaging", "callback") == "internal"
+
+    def scaled(options: dict[str, Any], key: str) -> dict[str, Any]:
+        if options.get(key) is not None:
+            options[key] = int(options[key]) * per_batch
+        return options
+
     out: list[Any] = [LearningRateMonitor(logging_interval="step")]
-    if section.get("ema") is not None:
+    if section.get("ema") is not None and not internal_ema:
         out.append(EMA(**section["ema"]))
     if section.get("rollout") is not None:
-        roll = dict(section["rollout"])
+        roll = scaled(dict(section["rollout"]), "every_n_steps")
         algo = cfg["algo"]
-        roll.setdefault("n_obs_steps", int(algo["obs_steps"]))
-        roll.setdefault("n_action_steps", int(algo["action_steps"]))
+        if "obs_steps" in algo:  # chunk policies; other agents say it themselves (or take raw observations)
+            roll.setdefault("n_obs_steps", int(algo["obs_steps"]))
+            roll.setdefault("n_action_steps", int(algo["action_steps"]))
         out.append(RolloutEvaluation(task=cfg["task"]["name"], **roll))
+    if section.get("zoo_push") is not None:  # after the rollout callback: the card gets its latest score
+        push = scaled(dict(section["zoo_push"]), "every_n_steps")
+        push.setdefault("task", cfg["task"]["name"])
+        push.setdefault("dataset", str(cfg["task"]["dataset"]))
+        out.append(ZooPush(**push))
     if section.get("checkpoint") is not None:
-        ck = dict(section["checkpoint"])
+        ck = scaled(dict(section["checkpoint"]), "every_n_train_steps")
         out.append(ModelCheckpoint(dirpath=str(run_dir / "checkpoints"), filename="step={step}",
                                    auto_insert_metric_name=False, **ck))
     return out
@@ -224,8 +311,19 @@ def train(cfg: Any, run_dir: str | os.PathLike | None = None, resume: str | None
     datamodule = build_datamodule(plain)
     module = build_module(plain, datamodule)
     ckpt_path = _resume_path(resume, run_dir)
-    callbacks = build_callbacks(plain, run_dir)
+    callbacks = build_callbacks(plain, run_dir, module)
     trainer_cfg = dict(plain["trainer"])
+    per_batch = optimizer_steps_per_batch(module)
+    if trainer_cfg.get("max_steps") not in (None, -1) and per_batch > 1:
+        trainer_cfg["max_steps"] = int(trainer_cfg["max_steps"]) * per_batch  # config counts batches
+    if per_batch > 1 and str(trainer_cfg.get("strategy", "auto")).startswith("ddp"):
+        from dmzoo.algos.offline_rl import ddp_strategy
+
+        launch = {"ddp": "popen", "ddp_spawn": "spawn", "ddp_fork": "fork"}.get(str(trainer_cfg["strategy"]))
+        if launch is None:
+            raise ValueError(f"trainer.strategy={trainer_cfg['strategy']!r}: a module with several optimizers "
+                             "trains under 'ddp', 'ddp_spawn' or 'ddp_fork'")
+        trainer_cfg["strategy"] = ddp_strategy(launch)  # several backward passes per batch need unused-parameter search
     try:
         trainer = L.Trainer(default_root_dir=str(run_dir), logger=build_loggers(plain, run_dir), callbacks=callbacks,
                             **trainer_cfg)
@@ -243,7 +341,8 @@ def train(cfg: Any, run_dir: str | os.PathLike | None = None, resume: str | None
     state = ema.averaged_state_dict(module) if ema is not None else None
     if state is not None:
         module.load_state_dict(state)  # the returned module carries the weights the export holds
-    metrics: dict[str, Any] = {"global_step": int(trainer.global_step), "train_time_s": elapsed,
+    metrics: dict[str, Any] = {"global_step": int(trainer.global_step),
+                               "gradient_steps": int(trainer.global_step) // per_batch, "train_time_s": elapsed,
                                "device": str(module.device), "world_size": int(trainer.world_size)}
     metrics.update({k: float(v) for k, v in trainer.callback_metrics.items() if torch.is_tensor(v) and v.numel() == 1})
     export_dir = None
@@ -252,7 +351,7 @@ def train(cfg: Any, run_dir: str | os.PathLike | None = None, resume: str | None
             task = plain["task"]
             export_dir = save_export(module, run_dir / "export", overwrite=True, extra_config={
                 "task": task["name"], "dataset": task["dataset"], "train": {
-                    "steps": int(trainer.global_step), "seed": int(plain.get("seed", 0)),
+                    "steps": int(trainer.global_step) // per_batch, "seed": int(plain.get("seed", 0)),
                     "ema": plain.get("callbacks", {}).get("ema")}})
         tmp = run_dir / ".metrics.json.tmp"
         tmp.write_text(json.dumps(metrics, indent=2))

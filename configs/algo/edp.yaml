@@ -1,18 +1,11 @@
 # Efficient Diffusion Policy (paper RL table): DQL's networks and losses with the one-step action
-# approximation, a 1000-level model sampled by DPM-Solver++ (2M) at 15 steps, temperature 0.5,
-# 50 candidates, batch 256, lr 3e-4, 2e6 gradient steps.
-algo: edp
-dataset: hopper-medium
-gradient_steps: 2000000
+# approximation, a 1000-level model (diffusion/edp_default.yaml) sampled by DPM-Solver++ (2M) at
+# 15 steps, temperature 0.5, 50 candidates, batch 256, lr 3e-4.
+name: edp
+datamodule: transition
+datamodule_params: {reward_normalization: null}
 batch_size: 256
-seed: 0
-checkpoint_every: 50000
-data:
-  reward_normalization: null
 params:
-  network: DQL_MLP
-  network_params: {time_dim: 16, hidden_dim: 256, n_layers: 3}
-  diffusion: {schedule: linear, discrete_steps: 1000, prediction: noise}
   critic: {hidden_dim: 256, n_layers: 3, act: mish}
   eta: 1.0
   tau: 0.005
@@ -23,7 +16,3 @@ params:
   train_sampling: {solver: dpmsolver++2m, steps: 15}
   optimizer: {lr: 3.0e-4, schedule: cosine, grad_norm: 9.0}
   sampling: {solver: dpmsolver++2m, steps: 15, temperature: 0.5, candidates: 50, selection: argmax}
-eval:
-  task: hopper
-  episodes: 30
-  num_envs: 10

@@ -1,5 +1,10 @@
-# CPU preset for this machine (one shared core): bc on the generated hopper_medium data, short run.
-algo: bc
-dataset: hopper_medium
-gradient_steps: 3000
-checkpoint_every: 1000
+# @package _global_
+# CPU preset for this machine (one shared core): bc on the generated hopper_medium data, 3000 gradient steps.
+defaults:
+  - override /algo: bc
+  - override /task: hopper_medium
+  - override /callbacks: offline_rl
+torch_threads: 1
+trainer:
+  max_steps: 3000  # gradient iterations (batches)
+  log_every_n_steps: 100

@@ -1,5 +1,10 @@
-# CPU preset for this machine (one shared core): dql on the generated hopper_medium_replay data, short run.
-algo: dql
-dataset: hopper_medium_replay
-gradient_steps: 4000
-checkpoint_every: 1000
+# @package _global_
+# CPU preset for this machine (one shared core): dql on the generated hopper_medium_replay data, 4000 gradient steps.
+defaults:
+  - override /algo: dql
+  - override /task: hopper_medium_replay
+  - override /callbacks: offline_rl
+torch_threads: 1
+trainer:
+  max_steps: 4000  # gradient iterations (batches)
+  log_every_n_steps: 100

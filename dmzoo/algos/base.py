@@ -79,6 +79,7 @@ class ActionChunkPolicy(L.LightningModule):
 
     default_network = "Chi_UNet1d"
     default_sampling: dict[str, Any] = {}
+    datamodule = "sequence"  # observation-history / action-chunk windows (dmzoo.train.build_datamodule)
 
     def __init__(self, obs_dim: int, action_dim: int, horizon: int = 16, obs_steps: int = 2, action_steps: int = 8,
                  network: str | None = None, network_params: Mapping[str, Any] | None = None,

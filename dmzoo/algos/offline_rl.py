@@ -75,12 +75,15 @@ def expectile_loss(diff: torch.Tensor, tau: float) -> torch.Tensor:
     return (weight * diff.pow(2)).mean()
 
 
-def ddp_strategy() -> Any:
-    """The DDP strategy these modules need: several backward passes per batch over different parameters."""
+def ddp_strategy(start_method: str = "popen") -> Any:
+    """The DDP strategy these modules need: several backward passes per batch over different parameters.
+
+    ``start_method`` is Lightning's: ``"popen"`` (re-launch the script, plain ``ddp``), ``"spawn"``, ``"fork"``.
+    """
     from lightning.pytorch.strategies import DDPStrategy
 
-    return DDPStrategy(find_unused_parameters=True, process_group_backend="gloo" if not torch.cuda.is_available()
-                       else None)
+    return DDPStrategy(find_unused_parameters=True, start_method=start_method,
+                       process_group_backend="gloo" if not torch.cuda.is_available() else None)
 
 
 def build_action_diffusion(network: str, network_params: Mapping[str, Any], obs_dim: int, action_dim: int,
@@ -117,6 +120,8 @@ class OfflineRLPolicy(L.LightningModule):
     """
 
     default_sampling: dict[str, Any] = {}
+    datamodule = "transition"  # what `dmzoo train` feeds it (see dmzoo.train.build_datamodule)
+    weight_averaging = "internal"  # EMA / target copies are submodules; no EMA callback
 
     def __init__(self, obs_dim: int, action_dim: int, discount: float = 0.99,
                  optimizer: Mapping[str, Any] | None = None, sampling: Mapping[str, Any] | None = None,

@@ -139,11 +139,15 @@ def _sweep(argv: list[str]) -> int:
 
     schema = {"model": REQUIRED, "solvers": REQUIRED, "steps": REQUIRED, "task": None, "episodes": 10,
               "num_envs": 1, "seed": 0, "max_episode_steps": None, "out": None, "progress": False}
-    opts = parse_overrides(argv, schema, "dmzoo sweep")
+    # any other key=value is a fixed sampling option of every row (candidates=16, temperature=0.5, ...)
+    own = [a for a in argv if a.partition("=")[0] in schema]
+    rest = [a for a in argv if a.partition("=")[0] not in schema]
+    extra = parse_overrides(rest, {a.partition("=")[0]: None for a in rest}, "dmzoo sweep")
+    opts = parse_overrides(own, schema, "dmzoo sweep")
     solvers, steps = as_list(opts["solvers"], "solvers", str), as_list(opts["steps"], "steps", int)
     rows = run_sweep(str(opts["model"]), solvers, steps, task=opts["task"], episodes=int(opts["episodes"]),
                      num_envs=int(opts["num_envs"]), seed=int(opts["seed"]),
-                     max_episode_steps=opts["max_episode_steps"], progress=bool(opts["progress"]))
+                     max_episode_steps=opts["max_episode_steps"], progress=bool(opts["progress"]), sampling=extra)
     out = Path(opts["out"] or f"sweep-{str(opts['model']).replace('/', '_').replace(':', '_')}")
     paths = write_sweep(rows, out, title=f"{opts['model']}: score vs sampling steps")
     print(sweep_markdown(rows))

@@ -1,6 +1,6 @@
 """Re-sample one checkpoint with every (solver, step count) pair: the sampling-steps figure.
 
-:func:`run_sweep` evaluates a zoo entry (any source :func:`dmzoo.zoo.load` takes) on its task with
+:func:`run_sweep` evaluates a zoo entry (a zoo name, hub repository, entry, run or export folder) on its task with
 each solver at each step count, from the same evaluation seeds, so the rows differ only by how the
 model is sampled. :func:`write_sweep` writes the table (CSV and markdown), the rows as JSON and a
 PNG of score against steps, one line per solver, with the 95 % interval as a band.
@@ -17,15 +17,19 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .api import load
+from .api import load_model
 
 COLUMNS = ("solver", "steps", "score", "score_ci_low", "score_ci_high", "success_rate", "episodes", "latency_ms")
 
 
 def run_sweep(model: str | os.PathLike, solvers: Sequence[str], steps: Sequence[int], task: str | None = None,
               episodes: int = 10, num_envs: int = 1, seed: int = 0, max_episode_steps: int | None = None,
-              progress: bool = False, module: Any = None) -> list[dict[str, Any]]:
-    """One row per (solver, steps): the evaluation summary of the entry sampled that way."""
+              progress: bool = False, module: Any = None,
+              sampling: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """One row per (solver, steps): the evaluation summary of the entry sampled that way.
+
+    ``sampling`` holds further options fixed for every row (e.g. ``{"candidates": 16}``).
+    """
     from dmzoo.envs.agent import resolve_agent
     from dmzoo.envs.evaluate import evaluate
 
@@ -35,14 +39,16 @@ def run_sweep(model: str | os.PathLike, solvers: Sequence[str], steps: Sequence[
     bad = [n for n in steps if int(n) < 1]
     if bad:
         raise ValueError(f"step counts must be >= 1, got {bad}")
-    module = module if module is not None else load(model)
+    if module is None:  # a zoo name, hub repository, entry, run or export folder
+        module, config = load_model(model)
+        task = task or config.get("task")
     task = task or getattr(module, "zoo_entry", {}).get("task")
     if not task:
-        raise ValueError(f"{model}: its model card names no task; pass task=NAME")
+        raise ValueError(f"{model}: neither its model card nor its config names a task; pass task=NAME")
     rows = []
     for solver in solvers:
         for n in steps:
-            agent = resolve_agent(module, {"solver": str(solver), "steps": int(n)})
+            agent = resolve_agent(module, {**dict(sampling or {}), "solver": str(solver), "steps": int(n)})
             result = evaluate(agent, task, episodes=episodes, num_envs=num_envs, seed=seed,
                               max_episode_steps=max_episode_steps, progress=progress)
             s = result.summary

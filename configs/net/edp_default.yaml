@@ -1,0 +1,3 @@
+# EDP uses DQL's actor network.
+defaults:
+  - dql_default
