@@ -52,6 +52,19 @@ def update_twin_targets(critic: TwinQ, tau: float) -> None:
     polyak_update(critic.q2_target, critic.q2, tau)
 
 
+def load_pretrained_iql(source: str, obs_dim: int, action_dim: int, critic_params: Mapping[str, Any]) -> Any:
+    """The pretrained IQL critic at ``source`` (export folder or zoo name), checked against the sizes needed."""
+    from .pretrained import load_pretrained  # the pretrained module builds on this one
+
+    pre = load_pretrained(source, kind="iql_critic")
+    mine = (obs_dim, action_dim, dict(critic_params))
+    theirs = (pre.obs_dim, pre.action_dim, dict(pre.critic_params))
+    if mine != theirs:
+        raise ValueError(f"pretrained critic {source} has (obs_dim, action_dim, critic) = {theirs}, this model "
+                         f"needs {mine}")
+    return pre
+
+
 class IQLCriticMixin:
     """The IQL critic as part of an offline-RL policy (see the module docstring).
 
@@ -91,14 +104,7 @@ class IQLCriticMixin:
         The normaliser comes along because the critic's inputs are observations normalised by it;
         :meth:`fit_normalizers` then keeps it (the actor trains in the same input space).
         """
-        from .pretrained import load_pretrained  # the pretrained module builds on this one
-
-        pre = load_pretrained(source, kind="iql_critic")
-        mine = (self.obs_dim, self.action_dim, dict(self.critic_params))
-        theirs = (pre.obs_dim, pre.action_dim, dict(pre.critic_params))
-        if mine != theirs:
-            raise ValueError(f"pretrained critic {source} has (obs_dim, action_dim, critic) = {theirs}, this model "
-                             f"needs {mine}")
+        pre = load_pretrained_iql(source, self.obs_dim, self.action_dim, self.critic_params)
         self.critic.load_state_dict(pre.critic.state_dict())
         self.value.load_state_dict(pre.value.state_dict())
         self.obs_normalizer.load_state_dict(pre.obs_normalizer.state_dict())
