@@ -4,51 +4,48 @@ Planning latency is the point. One long, dense plan (Diffuser: 64 candidates x 2
 over every step of the horizon) is replaced by a *plan refinement process* over ``L`` levels:
 
 * level 0 plans ``coarse_points`` waypoints ``jumps[0]`` steps apart from the current state
-  (frozen), so it spans ``(coarse_points - 1) * jumps[0]`` environment steps; ``n_candidates``
+  (frozen), so it spans ``(coarse_points - 1) * jumps[0]`` environment steps; ``candidates``
   coarse plans are drawn and a critic on clean coarse plans keeps the best one;
 * level ``l >= 1`` fills the *first* interval of level ``l - 1``: ``jumps[l-1] / jumps[l] + 1``
   points ``jumps[l]`` apart whose two endpoints are the consecutive waypoints of the level above,
-  frozen by the inpainting mask. Only the first interval is refined, because only the next action
-  is executed, so the cost per decision does not grow with the horizon;
-* the finest level has ``jumps[-1] == 1``; an inverse dynamics model maps its first two states
-  ``(s_t, s_{t+1})`` to the action.
+  frozen by the inpainting mask. Only the first interval is refined, because only the next
+  action(s) are executed, so the cost per decision does not grow with the horizon;
+* the finest level has ``jumps[-1] == 1``; an inverse dynamics model maps consecutive states
+  ``(s_t, s_{t+1})`` of it to the executed actions.
 
 Every level is its own :class:`~dmzoo.diffusion.RectifiedFlow` over short (5-9 point) state
-sequences, sampled with very few Euler steps. Plans are state-only, in the space of the
-observation normaliser. An optional goal inpainting (``goal_inpaint``) freezes some dimensions of
-the last coarse waypoint to a goal read from the observation (PointMaze: the plan's ``x, y`` at
-the horizon equals the observation's goal ``x, y``), trained with the same mask.
+sequences, sampled with very few Euler steps (``steps`` for level 0, ``fine_steps`` below).
 
-Training cuts every level's segments out of one trajectory segment of ``horizon + 1`` steps (the
-``trajectory`` DataModule with ``horizon = plan_steps + 1`` and ``padding: none``): level 0 takes
-every ``jumps[0]``-th row, a finer level a window of its span at a random offset, sub-sampled at
-its jump. All losses (every level's flow, the critic, the inverse dynamics) are summed under one
-optimizer; the EMA callback averages the weights used for planning and export.
+The planner is a :class:`~dmzoo.algos.planner.TrajectoryPlanner` whose "plan" is the coarse
+level: it shares the normalisers, the inpainting mask (current state, goal columns in every row,
+optional goal at the end), candidate ranking, the planning agent and warm start. A warm start
+re-uses the previous coarse plan as it is (one executed step moves only ``1 / jumps[0]`` of a
+coarse interval) noised to ``warm_start_level``; the finer levels are always sampled afresh.
+
+Training cuts every level's segments out of one trajectory segment of ``plan_steps + 1`` rows
+(the ``trajectory`` DataModule with ``horizon = plan_steps + 1`` and ``padding: none``): level 0
+takes every ``jumps[0]``-th row, a finer level a window of its span at a random offset,
+sub-sampled at its jump. All levels' flow losses share one optimizer; the critic and the inverse
+dynamics model have their own. EMA copies of every level plan.
 """
 
 from __future__ import annotations
 
-import copy
-import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-import lightning as L
-import numpy as np
 import torch
 from torch import nn
 
-from dmzoo.data.normalizers import make_normalizer
 from dmzoo.diffusion import RectifiedFlow
 from dmzoo.nn import InverseDynamics, build_denoiser
 from dmzoo.nn.common import mlp
 
+from .offline_rl import frozen_copy, polyak_update
 from .options import merged_options
+from .planner import PLANNER_SAMPLING_DEFAULTS, Plan, TrajectoryPlanner
 from .registry import register_algorithm
 
-SAMPLING_DEFAULTS: dict[str, Any] = {"solver": "euler", "steps": 2, "n_candidates": 16, "temperature": 1.0}
-OPTIMIZER_DEFAULTS: dict[str, Any] = {"lr": 3e-4, "weight_decay": 0.0, "warmup_steps": 0, "schedule": "cosine",
-                                      "total_steps": 1_000_000}
 NETWORK_DEFAULTS: dict[str, Any] = {"d_model": 128, "n_heads": 4, "depth": 2, "emb_dim": 64}
 CRITIC_DEFAULTS: dict[str, Any] = {"hidden_dim": 256, "n_layers": 2}
 INVDYN_DEFAULTS: dict[str, Any] = {"hidden_dim": 256, "n_layers": 2}
@@ -61,12 +58,12 @@ def level_points(jumps: Sequence[int], coarse_points: int) -> list[int]:
     if not jumps or any(j < 1 for j in jumps):
         raise ValueError(f"jumps must be a non-empty list of positive ints, got {list(jumps)}")
     if jumps[-1] != 1:
-        raise ValueError(f"the finest level must have jump 1 (its first two states give the action), got {jumps}")
+        raise ValueError(f"the finest level must have jump 1 (its consecutive states give the actions), got {jumps}")
     for upper, lower in zip(jumps, jumps[1:]):
         if upper <= lower or upper % lower:
             raise ValueError(f"each jump must be a larger multiple of the next one, got {jumps}")
-    if coarse_points < 2:
-        raise ValueError(f"coarse_points must be >= 2, got {coarse_points}")
+    if not isinstance(coarse_points, int) or coarse_points < 2:
+        raise ValueError(f"coarse_points must be an int >= 2, got {coarse_points!r}")
     return [int(coarse_points)] + [upper // lower + 1 for upper, lower in zip(jumps, jumps[1:])]
 
 
@@ -94,95 +91,67 @@ def cut_level_segments(x: torch.Tensor, jumps: Sequence[int], coarse_points: int
     return out
 
 
-class DiffuserLiteAgent:
-    """An evaluation agent: the planner with fixed sampling options and its own seeded generator."""
-
-    n_obs_steps = 1
-    n_action_steps = 1
-
-    def __init__(self, planner: "DiffuserLite", seed: int = 0, **sampling: Any) -> None:
-        self.planner = planner
-        self.sampling = merged_options(planner.sampling_defaults, sampling, "sampling")
-        self.generator = torch.Generator(device=planner.device).manual_seed(int(seed))
-
-    def act(self, obs: Any) -> np.ndarray:
-        return self.planner.act(obs, generator=self.generator, **self.sampling).cpu().numpy()
-
-
 @register_algorithm("diffuser_lite")
-class DiffuserLite(L.LightningModule):
+class DiffuserLite(TrajectoryPlanner):
     """Multi-level rectified-flow planner; see the module docstring.
 
-    Args:
-        obs_dim / action_dim: observation and action sizes (actions are taken to lie in ``[-1, 1]``).
+    Args (beyond :class:`~dmzoo.algos.planner.TrajectoryPlanner`'s, whose ``horizon`` is
+    ``coarse_points`` here and whose diffusion options do not apply):
         jumps: steps between consecutive points of each level, coarse to fine, ending in 1.
         coarse_points: waypoints of the coarse plan (including the current state).
         network / network_params: the denoiser of every level (``DiT1d`` by default; the flat MLP
-            denoisers also work). ``x_dim`` and ``max_horizon`` follow from the shapes.
+            denoisers ``LNResnet``, ``DQL_MLP``, ``Pearce_MLP`` also work); ``x_dim`` and
+            ``max_horizon`` follow from the shapes.
         critic / inverse_dynamics: MLP widths (``hidden_dim``, ``n_layers``).
-        goal_inpaint: ``None``, or ``[obs_start, obs_stop, plan_start]``: observation dimensions
-            ``obs_start:obs_stop`` hold a goal, frozen into plan dimensions ``plan_start:...`` of the
-            last coarse waypoint (trained with the same mask).
-        normalizer: kind of the state normaliser (``gaussian``, ``minmax``, ``cdf``).
-        sampling: default options of :meth:`act` (``solver``, ``steps`` per level, ``n_candidates``,
-            ``temperature``).
-        optimizer: AdamW ``lr``, ``weight_decay``, ``warmup_steps``, ``schedule`` (cosine / constant)
-            and ``total_steps`` (gradient iterations).
-        seed: seeds the training noise (resume-exact per step).
+        action_steps: actions executed per plan, read off the finest level (at most its length - 1).
+        sampling: ``solver`` (``euler``), ``steps`` (level 0), ``fine_steps`` (finer levels; ``None``:
+            as ``steps``), ``candidates``, ``temperature`` and the base's warm-start / goal options.
     """
 
-    datamodule = "trajectory"
-    weight_averaging = "callback"
+    plans_actions = False
+    default_network = "DiT1d"
+    default_sampling: dict[str, Any] = {**PLANNER_SAMPLING_DEFAULTS, "solver": "euler", "steps": 3,
+                                        "fine_steps": None, "candidates": 16, "temperature": 1.0,
+                                        "warm_start_level": 0.5, "warm_start_steps": 1}
 
     def __init__(self, obs_dim: int, action_dim: int, jumps: Sequence[int] = (16, 4, 1), coarse_points: int = 9,
-                 network: str = "DiT1d", network_params: Mapping[str, Any] | None = None,
+                 network: str | None = None, network_params: Mapping[str, Any] | None = None,
                  critic: Mapping[str, Any] | None = None, inverse_dynamics: Mapping[str, Any] | None = None,
-                 goal_inpaint: Sequence[int] | None = None, normalizer: str = "gaussian",
-                 discount: float = 0.99, sampling: Mapping[str, Any] | None = None,
-                 optimizer: Mapping[str, Any] | None = None, seed: int = 0) -> None:
-        super().__init__()
-        for name, value in (("obs_dim", obs_dim), ("action_dim", action_dim), ("coarse_points", coarse_points)):
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
-        self.obs_dim, self.action_dim = obs_dim, action_dim
+                 goal_dims: Sequence[int] | None = None, position_dims: Sequence[int] | None = None,
+                 normalizer: str = "minmax", action_steps: int = 1, ema_decay: float = 0.995, ema_every: int = 1,
+                 ema_start: int = 1000, discount: float = 0.99, optimizer: Mapping[str, Any] | None = None,
+                 sampling: Mapping[str, Any] | None = None, seed: int = 0) -> None:
         self.jumps = [int(j) for j in jumps]
+        self.points = level_points(self.jumps, coarse_points)
+        if not isinstance(action_steps, int) or not 1 <= action_steps < self.points[-1]:
+            raise ValueError(f"action_steps must be an int in [1, {self.points[-1] - 1}] (the finest level has "
+                             f"{self.points[-1]} points), got {action_steps!r}")
+        super().__init__(obs_dim, action_dim, horizon=int(coarse_points), network=network,
+                         network_params=network_params, goal_dims=goal_dims, position_dims=position_dims,
+                         normalizer=normalizer, action_steps=action_steps, ema_decay=ema_decay, ema_every=ema_every,
+                         ema_start=ema_start, discount=discount, optimizer=optimizer, sampling=sampling, seed=seed)
         self.coarse_points = int(coarse_points)
-        self.points = level_points(self.jumps, self.coarse_points)
         self.plan_steps = (self.coarse_points - 1) * self.jumps[0]
-        self.network = network
-        self.network_params = merged_options(NETWORK_DEFAULTS, network_params, "network") \
-            if network == "DiT1d" else dict(network_params or {})
+        if self.network in ("DiT1d", "DiT"):
+            self.network_params = merged_options(NETWORK_DEFAULTS, network_params, "network")
         self.critic_params = merged_options(CRITIC_DEFAULTS, critic, "critic")
         self.invdyn_params = merged_options(INVDYN_DEFAULTS, inverse_dynamics, "inverse_dynamics")
-        self.goal_inpaint = None if goal_inpaint is None else [int(v) for v in goal_inpaint]
-        if self.goal_inpaint is not None:
-            if len(self.goal_inpaint) != 3:
-                raise ValueError(f"goal_inpaint must be [obs_start, obs_stop, plan_start], got {goal_inpaint!r}")
-            start, stop, plan_start = self.goal_inpaint
-            if not (0 <= start < stop <= obs_dim and 0 <= plan_start and plan_start + stop - start <= obs_dim):
-                raise ValueError(f"goal_inpaint {self.goal_inpaint} does not fit obs_dim={obs_dim}")
-        self.normalizer_kind = normalizer
-        if not 0.0 <= discount <= 1.0:
-            raise ValueError(f"discount must be in [0, 1], got {discount}")
-        self.discount = float(discount)
-        self.sampling_defaults = merged_options(SAMPLING_DEFAULTS, sampling, "sampling")
-        self.optimizer_params = merged_options(OPTIMIZER_DEFAULTS, optimizer, "optimizer")
-        if self.optimizer_params["schedule"] not in ("cosine", "constant"):
-            raise ValueError(f"optimizer.schedule must be 'cosine' or 'constant', got "
-                             f"{self.optimizer_params['schedule']!r}")
-        self.seed = int(seed)
+        if self.sampling_defaults["solver"] != "euler":
+            raise ValueError(f"DiffuserLite's rectified flows sample with 'euler', got {self.sampling_defaults['solver']!r}")
         self.save_hyperparameters(self.config_params())
 
-        self.levels = nn.ModuleList(RectifiedFlow(self._denoiser(p)) for p in self.points)
-        self.critic = mlp(self.points[0] * obs_dim, [self.critic_params["hidden_dim"]] * self.critic_params["n_layers"],
-                          1, act="mish")
+        clip = 1.0 if normalizer == "minmax" else None
+        flows = [RectifiedFlow(self._denoiser(p), x_min=-clip if clip else None, x_max=clip) for p in self.points]
+        # level 0 is the base's plan model (ranking, warm start, EMA); the finer levels sit beside it
+        self.model, self.model_ema = flows[0], frozen_copy(flows[0])
+        self.fine_levels = nn.ModuleList(flows[1:])
+        self.fine_levels_ema = nn.ModuleList(frozen_copy(f) for f in flows[1:])
+        hidden = [self.critic_params["hidden_dim"]] * self.critic_params["n_layers"]
+        self.critic = mlp(self.points[0] * obs_dim, hidden, 1, act="mish")
         self.inverse_dynamics = InverseDynamics(obs_dim, action_dim, hidden_dim=self.invdyn_params["hidden_dim"],
                                                 n_layers=self.invdyn_params["n_layers"], tanh_output=True)
-        self.obs_normalizer = make_normalizer(normalizer, feature_shape=obs_dim)
-        # the critic regresses standardised values; the statistics are buffers (self-contained exports)
-        self.register_buffer("value_mean", torch.zeros(()))
-        self.register_buffer("value_std", torch.ones(()))
-        self._noise = torch.Generator()
+        for level in range(1, len(self.points)):
+            self.register_buffer(f"_fine_mask{level}", self.level_mask(level), persistent=False)
 
     def _denoiser(self, points: int) -> nn.Module:
         params = dict(self.network_params)
@@ -198,158 +167,141 @@ class DiffuserLite(L.LightningModule):
 
     # ------------------------------------------------------------------ config / data
     def config_params(self) -> dict[str, Any]:
-        """Plain-YAML constructor arguments (what an export's ``config.yaml`` stores)."""
-        return {"obs_dim": self.obs_dim, "action_dim": self.action_dim, "jumps": list(self.jumps),
-                "coarse_points": self.coarse_points, "network": self.network,
-                "network_params": copy.deepcopy(self.network_params), "critic": dict(self.critic_params),
-                "inverse_dynamics": dict(self.invdyn_params),
-                "goal_inpaint": None if self.goal_inpaint is None else list(self.goal_inpaint),
-                "normalizer": self.normalizer_kind, "discount": self.discount,
-                "sampling": dict(self.sampling_defaults), "optimizer": dict(self.optimizer_params),
-                "seed": self.seed}
+        params = super().config_params()
+        for key in ("horizon", "diffusion"):  # the coarse plan length is coarse_points; flows take no VP options
+            params.pop(key)
+        return {**params, "jumps": list(self.jumps), "coarse_points": self.coarse_points,
+                "critic": dict(self.critic_params), "inverse_dynamics": dict(self.invdyn_params)}
 
     def fit_normalizers(self, datamodule: Any) -> None:
-        """Fit the state normaliser on the training rows and the value statistics on the training segments."""
-        rows = np.asarray(datamodule.training_rows("obs"), dtype=np.float64).reshape(-1, self.obs_dim)
-        self.obs_normalizer.fit(rows)
         dataset = getattr(datamodule, "train_dataset", None)
-        if dataset is not None and getattr(dataset, "has_returns", False):
-            horizon = int(getattr(dataset, "horizon", 0))
-            if horizon and horizon < self.plan_steps + 1:
-                raise ValueError(f"the trajectory DataModule cuts {horizon}-step segments; DiffuserLite with jumps "
-                                 f"{self.jumps} and {self.coarse_points} coarse points needs horizon >= "
-                                 f"{self.plan_steps + 1} (set datamodule_params.horizon)")
-            values = np.asarray(dataset.rtg, dtype=np.float64)[np.asarray(dataset.starts) + np.asarray(dataset.offsets)]
-            self.value_mean.fill_(float(values.mean()))
-            self.value_std.fill_(float(max(values.std(), 1e-6)))
+        horizon = int(getattr(dataset, "horizon", 0) or 0)
+        if horizon and horizon < self.plan_steps + 1:
+            raise ValueError(f"the trajectory DataModule cuts {horizon}-step segments; DiffuserLite with jumps "
+                             f"{self.jumps} and {self.coarse_points} coarse points needs horizon >= "
+                             f"{self.plan_steps + 1} (set datamodule_params.horizon)")
+        super().fit_normalizers(datamodule)
 
     # ------------------------------------------------------------------ masks
-    def level_mask(self, level: int, batch: int) -> torch.Tensor:
-        """The frozen entries of a level's plan: the first point (level 0: the current state; and the goal
-        dimensions of the last point with ``goal_inpaint``) or both endpoints (finer levels)."""
-        mask = torch.zeros(batch, self.points[level], self.obs_dim, dtype=torch.bool, device=self.device)
-        mask[:, 0] = True
-        if level > 0:
-            mask[:, -1] = True
-        elif self.goal_inpaint is not None:
-            start, stop, plan_start = self.goal_inpaint
-            mask[:, -1, plan_start: plan_start + stop - start] = True
+    def level_mask(self, level: int) -> torch.Tensor:
+        """``(points, obs_dim)`` bool frozen entries of a level: level 0 as the base's training mask (first
+        state, goal columns); finer levels both endpoints and the goal columns."""
+        if level == 0:
+            return self.fix_mask(goal_at_end=False)
+        mask = torch.zeros(self.points[level], self.obs_dim, dtype=torch.bool)
+        mask[0], mask[-1] = True, True
+        if self.goal_dims:
+            mask[:, self.goal_dims] = True
         return mask
 
     # ------------------------------------------------------------------ training
-    def _step_generator(self) -> torch.Generator:
-        rank = self.trainer.global_rank if self._trainer is not None else 0
-        step = self.trainer.global_step if self._trainer is not None else 0
-        # a fresh, deterministic stream per (seed, rank, step): resume-exact without saving RNG state
-        return self._noise.manual_seed(((self.seed * 1_000_003 + rank) * 1_000_000_007 + step) % (2**63))
+    def head_groups(self) -> dict[str, Iterable[nn.Parameter]]:
+        return {"critic": list(self.critic.parameters()), "inverse_dynamics": list(self.inverse_dynamics.parameters())}
+
+    def optimizer_groups(self) -> dict[str, Iterable[nn.Parameter]]:
+        return {"diffusion": list(self.model.parameters()) + list(self.fine_levels.parameters()), **self.head_groups()}
 
     def compute_losses(self, batch: Mapping[str, torch.Tensor],
                        generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-        """Per-level flow losses, the critic's and the inverse dynamics' losses, and their sum ``loss``."""
-        obs = batch["obs"].float()
-        if obs.dim() != 3 or obs.shape[2] != self.obs_dim:
-            raise ValueError(f"batch obs must be (batch, horizon, {self.obs_dim}), got {tuple(obs.shape)}")
+        """Per-level flow losses (and their sum ``diffusion_loss``), the critic's and the inverse dynamics'."""
+        obs = batch["obs"]
+        if obs.dim() != 3 or obs.shape[2] != self.obs_dim or obs.shape[1] < self.plan_steps + 1:
+            raise ValueError(f"batch obs must be (batch, >= {self.plan_steps + 1}, {self.obs_dim}), got "
+                             f"{tuple(obs.shape)}")
         if "mask" in batch and not bool(batch["mask"][:, : self.plan_steps + 1].all()):
             raise ValueError("DiffuserLite segments must lie inside their episodes: use datamodule padding 'none'")
-        x = self.obs_normalizer.normalize(obs)
+        x = self.obs_normalizer.normalize(obs.float())
         segments = cut_level_segments(x, self.jumps, self.coarse_points, generator)
         losses: dict[str, torch.Tensor] = {}
-        for level, (flow, seg) in enumerate(zip(self.levels, segments)):
-            losses[f"level{level}_loss"] = flow.loss(seg, fix_mask=self.level_mask(level, seg.shape[0]),
-                                                     generator=generator)
-        if "value" in batch:
-            target = (batch["value"].float().reshape(-1) - self.value_mean) / self.value_std
-            losses["critic_loss"] = (self.critic(segments[0].flatten(1))[:, 0] - target).pow(2).mean()
-        action = batch["action"].float()
-        pred = self.inverse_dynamics(x[:, :-1].reshape(-1, self.obs_dim), x[:, 1:].reshape(-1, self.obs_dim))
-        losses["invdyn_loss"] = (pred - action[:, :-1].reshape(-1, self.action_dim)).pow(2).mean()
-        losses["loss"] = sum(losses.values())
+        for level, (flow, seg) in enumerate(zip([self.model, *self.fine_levels], segments)):
+            mask = self.train_mask if level == 0 else getattr(self, f"_fine_mask{level}")
+            losses[f"level{level}_loss"] = flow.loss(seg, fix_mask=mask, generator=generator)
+        losses["diffusion_loss"] = sum(losses.values())
+        if "value" not in batch:
+            raise ValueError("DiffuserLite trains its critic on batch['value']; the dataset has no rewards")
+        target = (batch["value"].float().reshape(-1) - self.value_mean) / self.value_std
+        losses["critic_loss"] = (self.critic(segments[0].flatten(1))[:, 0] - target).pow(2).mean()
+        action = self.action_normalizer.normalize(batch["action"][:, : self.plan_steps].float())
+        pred = self.inverse_dynamics(x[:, : self.plan_steps].reshape(-1, self.obs_dim),
+                                     x[:, 1: self.plan_steps + 1].reshape(-1, self.obs_dim))
+        losses["invdyn_loss"] = (pred - action.reshape(-1, self.action_dim)).pow(2).mean()
         return losses
 
-    def training_step(self, batch: Mapping[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        losses = self.compute_losses(batch, self._step_generator())
-        for key, value in losses.items():
-            self.log(f"train/{key}", value, prog_bar=key == "loss", batch_size=int(batch["obs"].shape[0]))
-        return losses["loss"]
+    def update(self, batch: Mapping[str, torch.Tensor], generator: torch.Generator) -> dict[str, torch.Tensor]:
+        opt, groups = self.optimizer_by_name(), self.optimizer_groups()
+        losses = self.compute_losses(batch, generator)
+        for name, key in (("diffusion", "diffusion_loss"), ("critic", "critic_loss"),
+                          ("inverse_dynamics", "invdyn_loss")):
+            self.step_optimizer(opt[name], losses[key], groups[name])
+        self.update_slow_copies()
+        return {k: v.detach() for k, v in losses.items()}
 
-    def validation_step(self, batch: Mapping[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        loss = self.compute_losses(batch, torch.Generator().manual_seed(batch_idx))["loss"]
-        self.log("val/loss", loss, prog_bar=True, sync_dist=True, batch_size=int(batch["obs"].shape[0]))
-        return loss
-
-    def configure_optimizers(self) -> Any:
-        p = self.optimizer_params
-        opt = torch.optim.AdamW(self.parameters(), lr=float(p["lr"]), weight_decay=float(p["weight_decay"]))
-        warmup, total, kind = int(p["warmup_steps"]), max(int(p["total_steps"]), 1), p["schedule"]
-
-        def factor(step: int) -> float:
-            if step < warmup:
-                return (step + 1) / warmup
-            if kind == "constant":
-                return 1.0
-            return 0.5 * (1.0 + math.cos(math.pi * min((step - warmup) / max(total - warmup, 1), 1.0)))
-
-        sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+    def update_slow_copies(self) -> None:
+        super().update_slow_copies()
+        n = int(self.updates) + 1
+        if n % self.ema_every == 0:
+            tau = 1.0 if n < self.ema_start else 1.0 - self.ema_decay
+            for ema, online in zip(self.fine_levels_ema, self.fine_levels):
+                polyak_update(ema, online, tau)
 
     # ------------------------------------------------------------------ planning
-    def _as_obs(self, obs: Any) -> torch.Tensor:
-        x = torch.as_tensor(np.asarray(obs) if not torch.is_tensor(obs) else obs, device=self.device).float()
-        if x.dim() == 1:
-            x = x[None]
-        if x.dim() != 2 or x.shape[1] != self.obs_dim:
-            raise ValueError(f"observations must be (batch, {self.obs_dim}), got {tuple(x.shape)}")
-        return x
+    def _check_sampling(self, opts: Mapping[str, Any]) -> None:
+        super()._check_sampling(opts)
+        fine = opts["fine_steps"]
+        if fine is not None and (not isinstance(fine, int) or fine < 1):
+            raise ValueError(f"fine_steps must be a positive int or None, got {fine!r}")
 
-    def value(self, coarse: torch.Tensor) -> torch.Tensor:
-        """The critic's value of normalised coarse plans ``(..., points_0, obs_dim)``, in return units."""
-        flat = coarse.reshape(-1, self.points[0] * self.obs_dim)
-        return (self.critic(flat)[:, 0] * self.value_std + self.value_mean).reshape(coarse.shape[:-2])
+    def score_candidates(self, plans: torch.Tensor, opts: Mapping[str, Any]) -> torch.Tensor | None:
+        """The critic's standardised value of clean coarse plans (``None`` with one candidate)."""
+        if int(opts["candidates"]) == 1:
+            return None
+        return self.critic(plans.reshape(plans.shape[0], -1))[:, 0]
+
+    def predicted_value(self, coarse: torch.Tensor) -> torch.Tensor:
+        """The critic's estimate of normalised coarse plans ``(B, points_0, obs_dim)`` in return units."""
+        with torch.no_grad():
+            return self.critic(coarse.reshape(coarse.shape[0], -1))[:, 0] * self.value_std + self.value_mean
+
+    def shift_plan(self, plan: torch.Tensor) -> torch.Tensor:
+        """Warm start keeps the previous coarse plan (its first row is re-imposed from the new state)."""
+        return plan
 
     @torch.no_grad()
-    def plan(self, obs: Any, *, solver: str = "euler", steps: int | Sequence[int] = 2, n_candidates: int = 16,
-             temperature: float = 1.0, generator: torch.Generator | None = None) -> list[torch.Tensor]:
-        """The refined plans of every level, normalised: ``[(B, points_0, D), (B, points_1, D), ...]``.
-
-        ``steps`` is the Euler step count of every level (an int, or one per level).
-        """
-        s = self.obs_normalizer.normalize(self._as_obs(obs))
-        batch = s.shape[0]
-        level_steps = [int(steps)] * len(self.points) if isinstance(steps, (int, np.integer)) else [int(k) for k in steps]
-        if len(level_steps) != len(self.points):
-            raise ValueError(f"steps must be an int or one per level ({len(self.points)}), got {steps!r}")
-        if not isinstance(n_candidates, int) or n_candidates < 1:
-            raise ValueError(f"n_candidates must be a positive int, got {n_candidates!r}")
-        rows = batch * n_candidates
-        prior = torch.zeros(rows, self.points[0], self.obs_dim, device=self.device)
-        prior[:, 0] = s.repeat_interleave(n_candidates, 0)
-        if self.goal_inpaint is not None:
-            start, stop, plan_start = self.goal_inpaint
-            raw = self._as_obs(obs).clone()
-            raw[:, plan_start: plan_start + stop - start] = raw[:, start:stop]
-            prior[:, -1] = self.obs_normalizer.normalize(raw).repeat_interleave(n_candidates, 0)
-        coarse = self.levels[0].sample(prior, solver, level_steps[0], fix_mask=self.level_mask(0, rows),
-                                       temperature=temperature, generator=generator).x
-        coarse = coarse.reshape(batch, n_candidates, self.points[0], self.obs_dim)
-        best = self.value(coarse).argmax(1) if n_candidates > 1 else torch.zeros(batch, dtype=torch.long,
-                                                                                  device=self.device)
-        plans = [coarse[torch.arange(batch, device=self.device), best]]
-        for level in range(1, len(self.points)):
+    def refine(self, coarse: torch.Tensor, steps: int | None = None, temperature: float | None = None,
+               generator: torch.Generator | None = None) -> list[torch.Tensor]:
+        """The finer levels' plans for chosen normalised coarse plans ``(B, points_0, D)``: each fills the
+        first interval of the level above; returns ``[coarse, level 1, ..., finest]``."""
+        opts = self.sampling_defaults
+        steps = int(steps if steps is not None else (opts["fine_steps"] or opts["steps"]))
+        temperature = float(opts["temperature"] if temperature is None else temperature)
+        plans = [coarse]
+        for level, flow in enumerate(self.fine_levels_ema, start=1):
             upper = plans[-1]
-            prior = torch.zeros(batch, self.points[level], self.obs_dim, device=self.device)
+            prior = torch.zeros(upper.shape[0], self.points[level], self.obs_dim, device=upper.device,
+                                dtype=upper.dtype)
             prior[:, 0], prior[:, -1] = upper[:, 0], upper[:, 1]
-            plans.append(self.levels[level].sample(prior, solver, level_steps[level],
-                                                   fix_mask=self.level_mask(level, batch),
-                                                   temperature=temperature, generator=generator).x)
+            if self.goal_dims:
+                prior[:, :, self.goal_dims] = upper[:, :1, self.goal_dims]
+            plans.append(flow.sample(prior, "euler", steps, fix_mask=getattr(self, f"_fine_mask{level}"),
+                                     temperature=temperature, generator=generator).x)
         return plans
 
-    @torch.no_grad()
-    def act(self, obs: Any, generator: torch.Generator | None = None, **sampling: Any) -> torch.Tensor:
-        """Actions ``(B, action_dim)`` in ``[-1, 1]``: inverse dynamics on the finest plan's first two states."""
+    def plan(self, obs: Any, generator: torch.Generator | None = None, previous: torch.Tensor | None = None,
+             previous_mask: torch.Tensor | None = None, **sampling: Any) -> Plan:
+        # the base calls plan_actions(best coarse plan) without the sampling options; the finer levels
+        # need them (steps, temperature, generator), so they are held for the duration of the call
         opts = merged_options(self.sampling_defaults, sampling, "sampling")
-        fine = self.plan(obs, generator=generator, **opts)[-1]
-        return self.inverse_dynamics(fine[:, 0], fine[:, 1]).clamp(-1.0, 1.0)
+        self._refine_call = (opts["fine_steps"] or opts["steps"], opts["temperature"], generator)
+        try:
+            return super().plan(obs, generator=generator, previous=previous, previous_mask=previous_mask, **sampling)
+        finally:
+            self._refine_call = None
 
-    def make_agent(self, seed: int = 0, **sampling: Any) -> DiffuserLiteAgent:
-        """An evaluation agent with fixed sampling options and its own seeded generator."""
-        return DiffuserLiteAgent(self, seed=seed, **sampling)
+    def plan_actions(self, plan: torch.Tensor) -> torch.Tensor:
+        """Refine the chosen coarse plan down to the finest level and read ``action_steps`` actions off it
+        with the inverse dynamics model."""
+        steps, temperature, generator = getattr(self, "_refine_call", None) or (None, None, None)
+        fine = self.refine(plan, steps=steps, temperature=temperature, generator=generator)[-1]
+        k = self.action_steps
+        pred = self.inverse_dynamics(fine[:, :k].reshape(-1, self.obs_dim), fine[:, 1: k + 1].reshape(-1, self.obs_dim))
+        return self.action_normalizer.unnormalize(pred.reshape(-1, k, self.action_dim))

@@ -17,7 +17,8 @@ STEP = 0.1  # toy dynamics: p' = p + STEP * a, |a_i| <= 1
 LENGTH, EPISODES = 40, 60
 TINY = {"jumps": [4, 1], "coarse_points": 5, "network": "LNResnet",
         "network_params": {"hidden_dim": 128, "n_blocks": 2, "dropout": 0.0, "emb_dim": 32},
-        "critic": {"hidden_dim": 64, "n_layers": 2}, "inverse_dynamics": {"hidden_dim": 64, "n_layers": 2}}
+        "critic": {"hidden_dim": 64, "n_layers": 2}, "inverse_dynamics": {"hidden_dim": 64, "n_layers": 2},
+        "ema_start": 10**9}  # the EMA copies follow the weights exactly (short plain-loop training)
 
 
 def toy_step(pos: np.ndarray, goal: np.ndarray, rng: np.random.Generator, noise: float = 0.2) -> np.ndarray:
@@ -61,17 +62,14 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> DiffuserLite:
     store = write_goal_store(tmp_path_factory.mktemp("lite") / "goal.zarr")
     dm = TrajectoryDataModule(store, horizon=17, padding="none", batch_size=64, seed=0)
     dm.setup("fit")
-    module = DiffuserLite(4, 2, **TINY, optimizer={"lr": 2e-3, "schedule": "constant"}, seed=0)
+    module = DiffuserLite(4, 2, **TINY, goal_dims=[2, 3], optimizer={"lr": 2e-3, "schedule": "constant"}, seed=0)
     module.fit_normalizers(dm)
-    opt = module.configure_optimizers()["optimizer"]
     gen = torch.Generator().manual_seed(0)
     step = 0
     while step < 600:
         for batch in dm.train_dataloader():
-            loss = module.compute_losses(batch, gen)["loss"]
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
+            module.update(batch, gen)
+            module.updates += 1
             step += 1
             if step >= 600:
                 break
@@ -106,39 +104,46 @@ def test_cut_level_segments_rows() -> None:
 
 def test_frozen_endpoints_exact_at_every_solver_step() -> None:
     torch.manual_seed(0)
-    module = DiffuserLite(4, 2, **TINY).eval()
-    obs = torch.randn(3, 4)
-    plans = module.plan(obs, steps=3, n_candidates=4, generator=torch.Generator().manual_seed(1))
-    assert torch.equal(plans[0][:, 0], module.obs_normalizer.normalize(obs))
-    assert torch.equal(plans[1][:, 0], plans[0][:, 0])
-    assert torch.equal(plans[1][:, -1], plans[0][:, 1])
-    # every intermediate state of a fine-level solve keeps both endpoints bit for bit
+    module = DiffuserLite(4, 2, **TINY, goal_dims=[2, 3]).eval()
+    obs = torch.rand(3, 4) * 2 - 1
+    out = module.plan(obs, steps=3, candidates=4, generator=torch.Generator().manual_seed(1))
+    coarse = out.trajectory
+    obs_n = module.obs_normalizer.normalize(obs)
+    assert torch.equal(coarse[:, 0], obs_n)
+    assert torch.equal(out.candidates[:, :, :, 2:], obs_n[:, None, None, 2:].expand(-1, 4, 5, -1))  # goal columns
+    assert torch.equal(out.index, out.scores.argmax(1))
+    _, fine = module.refine(coarse, steps=3, generator=torch.Generator().manual_seed(2))
+    assert torch.equal(fine[:, 0], coarse[:, 0]) and torch.equal(fine[:, -1], coarse[:, 1])
+    # every intermediate state of a fine-level solve keeps both endpoints (and the goal) bit for bit
     prior = torch.zeros(3, module.points[1], 4)
-    prior[:, 0], prior[:, -1] = plans[0][:, 0], plans[0][:, 1]
-    out = module.levels[1].sample(prior, "euler", 4, fix_mask=module.level_mask(1, 3), return_trajectory=True,
-                                  generator=torch.Generator().manual_seed(2))
-    assert out.trajectory.shape[0] == 5
-    for x in out.trajectory:
+    prior[:, 0], prior[:, -1] = coarse[:, 0], coarse[:, 1]
+    prior[:, :, 2:] = coarse[:, :1, 2:]
+    traj = module.fine_levels_ema[0].sample(prior, "euler", 4, fix_mask=module.level_mask(1), return_trajectory=True,
+                                            generator=torch.Generator().manual_seed(2)).trajectory
+    assert traj.shape[0] == 5
+    for x in traj:
         assert torch.equal(x[:, 0], prior[:, 0]) and torch.equal(x[:, -1], prior[:, -1])
-        assert not torch.equal(x[:, 1], prior[:, 1])  # the interior is generated
+        assert torch.equal(x[:, :, 2:], prior[:, :, 2:])
+        assert not torch.equal(x[:, 1, :2], prior[:, 1, :2])  # the interior is generated
 
 
-def test_goal_inpaint_freezes_goal_into_last_waypoint() -> None:
+def test_goal_at_end_freezes_goal_into_last_waypoint() -> None:
     torch.manual_seed(0)
-    module = DiffuserLite(4, 2, **TINY, goal_inpaint=[2, 4, 0]).eval()
+    module = DiffuserLite(4, 2, **TINY, goal_dims=[2, 3], position_dims=[0, 1]).eval()
     obs = torch.tensor([[0.1, -0.2, 0.7, 0.5]])
-    coarse = module.plan(obs, steps=2, n_candidates=3)[0]
+    coarse = module.plan(obs, steps=2, candidates=3, goal_at_end=True).trajectory
     last = module.obs_normalizer.unnormalize(coarse[:, -1])
-    assert torch.allclose(last[:, :2], obs[:, 2:], atol=1e-6)
-    with pytest.raises(ValueError, match="goal_inpaint"):
-        DiffuserLite(4, 2, **TINY, goal_inpaint=[2, 5, 0])
+    assert torch.allclose(last[:, :2], obs[:, 2:], atol=1e-5)
+    with pytest.raises(ValueError, match="goal_at_end"):
+        DiffuserLite(4, 2, **TINY).plan(obs, goal_at_end=True)
 
 
 def test_fine_level_interpolates_between_coarse_waypoints(trained: DiffuserLite) -> None:
     rng = np.random.default_rng(1)
     obs = torch.tensor(np.concatenate([rng.uniform(-1, 1, (64, 2)), rng.uniform(-1, 1, (64, 2))], 1),
                        dtype=torch.float32)
-    _, fine = trained.plan(obs, steps=4, n_candidates=1, generator=torch.Generator().manual_seed(0))
+    coarse = trained.plan(obs, steps=4, candidates=1, generator=torch.Generator().manual_seed(0)).trajectory
+    _, fine = trained.refine(coarse, steps=4, generator=torch.Generator().manual_seed(0))
     fine_xy = trained.obs_normalizer.unnormalize(fine)[:, :, :2]
     a, b = fine_xy[:, :1], fine_xy[:, -1:]
     chord = a + (b - a) * torch.linspace(0, 1, fine.shape[1])[None, :, None]
@@ -156,8 +161,8 @@ def test_fine_level_interpolates_between_coarse_waypoints(trained: DiffuserLite)
 def test_learns_goal_reaching_better_than_chance(trained: DiffuserLite) -> None:
     rng = np.random.default_rng(2)
     starts, goals = rng.uniform(-1, 1, (32, 2)), rng.uniform(-1, 1, (32, 2))
-    agent = trained.make_agent(seed=0, steps=2, n_candidates=4)
-    learned = rollout_final_distance(agent.act, starts, goals, 25)
+    agent = trained.make_agent(seed=0, steps=2, candidates=4)
+    learned = rollout_final_distance(lambda o: agent.act(o)[:, 0], starts, goals, 25)
     random_policy = np.random.default_rng(3)
     chance = rollout_final_distance(lambda o: random_policy.uniform(-1, 1, (o.shape[0], 2)), starts, goals, 25)
     initial = np.linalg.norm(starts - goals, axis=1)
