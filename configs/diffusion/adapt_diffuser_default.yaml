@@ -1,0 +1,4 @@
+# AdaptDiffuser samples with Diffuser's diffusion model.
+defaults:
+  - diffuser_default
+  - _self_

@@ -1,0 +1,4 @@
+# AdaptDiffuser plans with Diffuser's network.
+defaults:
+  - diffuser_default
+  - _self_
