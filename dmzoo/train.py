@@ -172,7 +172,8 @@ def build_module(cfg: Mapping[str, Any], datamodule: Any | None = None) -> Any:
             "network": cfg["net"]["name"], "network_params": dict(cfg["net"].get("params") or {}),
             "obs_encoder": dict(algo.get("obs_encoder") or {}), "diffusion": dict(cfg.get("diffusion") or {}),
             "sampling": dict(algo.get("sampling") or {}), "optimizer": dict(algo.get("optimizer") or {}),
-            "normalizer": algo.get("normalizer", "minmax"), "seed": int(cfg.get("seed", 0)),
+            "normalizer": algo.get("normalizer", "minmax"), "relative_action": algo.get("relative_action"),
+            "seed": int(cfg.get("seed", 0)),
         }
     else:
         params = _generic_params(_algorithm_class(algo), cfg, obs_dim, action_dim)

@@ -74,6 +74,10 @@ class ActionChunkPolicy(L.LightningModule):
             (``warmup_steps`` of linear warm-up, then ``schedule`` = ``"cosine"`` to zero at
             ``total_steps`` or ``"constant"``).
         normalizer: normaliser kind for observations and actions (``minmax`` maps to [-1, 1]).
+        relative_action: observation columns (of the current observation) that the actions are
+            learned as offsets from, e.g. ``[0, 1]`` for PushT's agent position: the paper's
+            velocity-style control for DiffusionBC. The environment still receives absolute
+            actions (``act`` adds the offsets back). ``None``: absolute actions.
         seed: seeds the training noise.
     """
 
@@ -85,7 +89,8 @@ class ActionChunkPolicy(L.LightningModule):
                  network: str | None = None, network_params: Mapping[str, Any] | None = None,
                  obs_encoder: Mapping[str, Any] | None = None, obs_type: str = "low_dim",
                  diffusion: Mapping[str, Any] | None = None, sampling: Mapping[str, Any] | None = None,
-                 optimizer: Mapping[str, Any] | None = None, normalizer: str = "minmax", seed: int = 0) -> None:
+                 optimizer: Mapping[str, Any] | None = None, normalizer: str = "minmax",
+                 relative_action: list[int] | None = None, seed: int = 0) -> None:
         super().__init__()
         for name, value in (("obs_dim", obs_dim), ("action_dim", action_dim), ("horizon", horizon),
                             ("obs_steps", obs_steps), ("action_steps", action_steps)):
@@ -107,6 +112,14 @@ class ActionChunkPolicy(L.LightningModule):
                                          "sampling")
         self.optimizer_params = merged_options(OPTIMIZER_DEFAULTS, optimizer, "optimizer")
         self.normalizer_kind = normalizer
+        self.relative_action = None if relative_action is None else [int(c) for c in relative_action]
+        if self.relative_action is not None:
+            if obs_type != "low_dim":
+                raise ValueError("relative_action needs low-dim observations (the offsets are taken from obs columns)")
+            bad = [c for c in self.relative_action if not 0 <= c < obs_dim]
+            if bad or len(self.relative_action) != action_dim:
+                raise ValueError(f"relative_action must name {action_dim} observation columns in [0, {obs_dim}), "
+                                 f"got {relative_action}")
         self.seed = int(seed)
         self.save_hyperparameters(self.config_params())
 
@@ -131,18 +144,30 @@ class ActionChunkPolicy(L.LightningModule):
             "network_params": copy.deepcopy(self.network_params), "obs_encoder": copy.deepcopy(self.obs_encoder_params),
             "obs_type": self.obs_type, "diffusion": dict(self.diffusion_params),
             "sampling": dict(self.sampling_defaults), "optimizer": copy.deepcopy(self.optimizer_params),
-            "normalizer": self.normalizer_kind, "seed": self.seed,
+            "normalizer": self.normalizer_kind, "relative_action": self.relative_action, "seed": self.seed,
         }
 
     def fit_normalizers(self, datamodule: Any, obs_key: str = "obs", action_key: str = "action") -> None:
         """Fit the normalisers on the DataModule's training rows (copied into this module's buffers)."""
+        rows = {}
         for key, norm, dim in ((obs_key, self.obs_normalizer, self.obs_dim),
                                (action_key, self.action_normalizer, self.action_dim)):
-            rows = np.asarray(datamodule.training_rows(key), dtype=np.float64)
-            if int(np.prod(rows.shape[1:])) != dim:
-                raise ValueError(f"batch key {key!r} has per-step shape {rows.shape[1:]}, but the policy was built "
-                                 f"for {dim} numbers per step")
-            norm.fit(rows.reshape(-1, dim))
+            rows[key] = np.asarray(datamodule.training_rows(key), dtype=np.float64)
+            if int(np.prod(rows[key].shape[1:])) != dim:
+                raise ValueError(f"batch key {key!r} has per-step shape {rows[key].shape[1:]}, but the policy was "
+                                 f"built for {dim} numbers per step")
+            rows[key] = rows[key].reshape(-1, dim)
+        self.obs_normalizer.fit(rows[obs_key])
+        if self.relative_action is None:
+            self.action_normalizer.fit(rows[action_key])
+            return
+        # offsets of every action of a window from the window's current observation: shifts from
+        # -(To - 1) to H - To (pairs across episode ends only widen the range a little)
+        ref = rows[obs_key][:, self.relative_action]
+        actions, n = rows[action_key], len(ref)
+        offsets = [actions[max(k, 0):n + min(k, 0)] - ref[max(-k, 0):n - max(k, 0)]
+                   for k in range(1 - self.obs_steps, self.horizon - self.obs_steps + 1)]
+        self.action_normalizer.fit(np.concatenate(offsets))
 
     # ------------------------------------------------------------------ training
     def _condition(self, obs: Any) -> Any:
@@ -150,9 +175,15 @@ class ActionChunkPolicy(L.LightningModule):
             return {"image": obs["image"], "lowdim": self.obs_normalizer.normalize(obs["lowdim"].float())}
         return self.obs_normalizer.normalize(obs.float())
 
+    def _action_origin(self, obs: Any) -> torch.Tensor | float:
+        """What actions are offsets from: the current observation's ``relative_action`` columns, or 0."""
+        if self.relative_action is None:
+            return 0.0
+        return obs[:, self.obs_steps - 1, self.relative_action].float()[:, None, :]
+
     def compute_loss(self, batch: Mapping[str, Any]) -> torch.Tensor:
         """The denoising loss of a batch ``{"obs": (B, To, ...), "action": (B, H, A)}``."""
-        action = self.action_normalizer.normalize(batch["action"].float())
+        action = self.action_normalizer.normalize(batch["action"].float() - self._action_origin(batch["obs"]))
         if action.shape[1:] != (self.horizon, self.action_dim):
             raise ValueError(f"batch actions have shape {tuple(action.shape[1:])}, expected "
                              f"({self.horizon}, {self.action_dim})")
@@ -250,7 +281,7 @@ class ActionChunkPolicy(L.LightningModule):
                                 diffusion_x_steps=int(opts["diffusion_x_steps"]),
                                 step_schedule=str(opts["step_schedule"]), generator=generator)
         x = out.x.clamp(-1.0, 1.0) if self.normalizer_kind == "minmax" else out.x
-        return self.action_normalizer.unnormalize(x)
+        return self.action_normalizer.unnormalize(x) + self._action_origin(obs)
 
     def act(self, obs: Any, **sampling: Any) -> torch.Tensor:
         """The ``action_steps`` actions to execute, ``(B, Ta, action_dim)``, for a batch of observation histories.

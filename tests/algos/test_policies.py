@@ -143,3 +143,23 @@ def test_image_observations_train_and_act() -> None:
     for w_cfg in (1.0, 1.5):
         actions = module.act(obs, solver="ddim", steps=2, w_cfg=w_cfg)
         assert actions.shape == (4, 4, ACT_DIM) and actions.min() >= LOW and actions.max() <= HIGH
+
+
+def test_relative_actions_are_offsets_from_the_current_observation() -> None:
+    # every action is the agent position (obs columns 0, 1) plus (5, -3) +- 0.01, and the window is
+    # one step: the offsets' min-max range is that narrow, and sampled actions are clipped to it, so
+    # whatever the untrained network samples, act() must return position + (5, -3) within 0.01
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(0, 512, (400, OBS_DIM))
+    action = obs[:, :ACT_DIM] + np.array([5.0, -3.0]) + rng.uniform(-0.01, 0.01, (400, ACT_DIM))
+    module = DiffusionBC(OBS_DIM, ACT_DIM, horizon=1, obs_steps=1, action_steps=1, network="Pearce_MLP",
+                         network_params=dict(emb_dim=8, hidden_dim=32), diffusion={"discrete_steps": 20},
+                         relative_action=[0, 1])
+    module.fit_normalizers(_Rows(obs, action))
+    history = torch.as_tensor(rng.uniform(0, 512, (6, 1, OBS_DIM)), dtype=torch.float32)
+    acts = module.act(history, solver="ddim", steps=3)[:, 0]
+    assert torch.allclose(acts, history[:, -1, :ACT_DIM] + torch.tensor([5.0, -3.0]), atol=0.011)
+    loss = module.compute_loss({"obs": history, "action": history[:, -1:, :ACT_DIM] + 1.0})
+    assert torch.isfinite(loss)
+    with pytest.raises(ValueError, match="relative_action must name 2"):
+        DiffusionBC(OBS_DIM, ACT_DIM, relative_action=[0])
