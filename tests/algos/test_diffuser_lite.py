@@ -181,3 +181,30 @@ def test_export_round_trip_acts_identically(trained: DiffuserLite, tmp_path: Pat
     np.testing.assert_array_equal(a, b)
     with pytest.raises(ValueError, match="unknown sampling"):
         loaded.make_agent(seed=0, stpes=2)
+
+
+def test_trains_through_the_generic_training_path(tmp_path: Path) -> None:
+    from dmzoo.train import compose_config, train
+
+    rng = np.random.default_rng(0)
+    with EpisodeStore.create(tmp_path / "maze.zarr") as store:  # PointMaze's layout: obs (4) + info/goal (2)
+        for _ in range(4):
+            pos = np.cumsum(rng.normal(0, 0.05, (30, 2)), 0)
+            trunc = np.zeros(30, dtype=bool)
+            trunc[-1] = True
+            store.append_episode({"obs": np.concatenate([pos, np.gradient(pos, axis=0)], 1).astype(np.float32),
+                                  "info/goal": np.zeros((30, 2), np.float32), "reward": np.zeros(30, np.float32),
+                                  "action": rng.uniform(-1, 1, (30, 2)).astype(np.float32),
+                                  "terminal": np.zeros(30, dtype=bool), "truncated": trunc})
+    cfg = compose_config([
+        "experiment=diffuser_lite_pointmaze_umaze_cpu", f"task.dataset={tmp_path / 'maze.zarr'}",
+        "algo.params.jumps=[4,1]", "algo.params.coarse_points=3", "algo.datamodule_params.horizon=9",
+        "algo.batch_size=16", "net.params.d_model=16", "net.params.n_heads=2", "net.params.depth=1",
+        "trainer.max_steps=3", "logger.tensorboard=false", "trainer.enable_progress_bar=false",
+        "trainer.enable_model_summary=false"])
+    result = train(cfg, run_dir=tmp_path / "run")
+    assert result.metrics["gradient_steps"] == 3 and int(result.module.updates) == 3
+    loaded = load_export(result.export_dir)
+    assert loaded.points == [3, 5] and loaded.goal_dims == [4, 5]
+    action = loaded.make_agent(seed=0, candidates=2).act(np.zeros((2, 6), np.float32))
+    assert action.shape == (2, 1, 2) and np.all(np.abs(action) <= 1.0)
