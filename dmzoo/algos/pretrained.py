@@ -39,17 +39,27 @@ from .registry import register_algorithm
 
 KINDS = ("iql_critic", "inverse_dynamics")
 
+if __name__ == "__main__":
+    # `python -m dmzoo.algos.pretrained`: run the package's copy of this module, so that its classes are
+    # the ones registered (defining them here too would register every name twice)
+    from dmzoo.algos.pretrained import main as _package_main
+
+    sys.exit(_package_main())
+
 
 class _NotAPolicy:
     """Pretrained pieces are parts of policies, not policies: rollouts of them are an error."""
 
+    def _not_a_policy(self) -> ValueError:
+        return ValueError(f"{type(self).__name__} is a pretrained component, not a policy; load it into an "
+                          f"algorithm (e.g. pretrained_critic=...) instead of evaluating it")
+
     def sample_actions(self, obs: torch.Tensor, generator: torch.Generator | None = None,
                        **sampling: Any) -> torch.Tensor:
-        raise ValueError(f"{type(self).__name__} is a pretrained component, not a policy; load it into an "
-                         f"algorithm (pretrained_critic=...) instead of evaluating it")
+        raise self._not_a_policy()
 
     def make_agent(self, seed: int = 0, **sampling: Any) -> Any:
-        return self.sample_actions(torch.empty(0))
+        raise self._not_a_policy()
 
 
 @register_algorithm("iql_critic")
@@ -260,6 +270,3 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {out} ({read_config(out)['algorithm']})")
     return 0
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -199,8 +199,8 @@ class QGPO(OfflineRLPolicy):
     def fake_q(self, obs_n: torch.Tensor, fake: torch.Tensor, target: bool) -> torch.Tensor:
         """``min Q`` (target twin or online) of fake actions ``(B, K, A)`` at their states: ``(B, K)``."""
         b, k, a = fake.shape
-        rep = obs_n.repeat_interleave(k, dim=0)
-        q = self.critic.target_min(rep, fake.reshape(b * k, a)) if target else self.critic.q_min(rep, fake.reshape(b * k, a))
+        rep, flat = obs_n.repeat_interleave(k, dim=0), fake.reshape(b * k, a)
+        q = self.critic.target_min(rep, flat) if target else self.critic.q_min(rep, flat)
         return q.reshape(b, k)
 
     def critic_loss(self, obs_n: torch.Tensor, action: torch.Tensor, reward: torch.Tensor, done: torch.Tensor,
