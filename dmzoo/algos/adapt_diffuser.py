@@ -13,6 +13,10 @@ only when they are
 A reward model ``r(s, a)`` trained beside them labels the kept plans, so a round can write them
 as episodes with rewards into a new store. The heads train with Diffuser's (one extra optimizer,
 ``discriminator``); they are part of the checkpoint and the export.
+
+Fine-tuning in a round trains the diffusion model alone (:attr:`AdaptDiffuser.heads_frozen`): the
+value head that guides and the discriminator that filters stay what the real data made them,
+so the model is never judged by heads fitted to its own samples.
 """
 
 from __future__ import annotations
@@ -61,6 +65,12 @@ class AdaptDiffuser(Diffuser):
         free = torch.ones(obs_dim, dtype=torch.bool)
         free[self.goal_dims] = False
         self.register_buffer("_dynamic_columns", free, persistent=False)
+        self.heads_frozen = False  # set by the self-evolution rounds while fine-tuning
+
+    def optimizer_groups(self) -> dict[str, Iterable[nn.Parameter]]:
+        if self.heads_frozen:  # one optimizer step per batch: the diffusion model's
+            return {"diffusion": list(self.model.parameters())}
+        return super().optimizer_groups()
 
     def config_params(self) -> dict[str, Any]:
         return {**super().config_params(), "discriminator": dict(self.discriminator_params)}
@@ -97,6 +107,8 @@ class AdaptDiffuser(Diffuser):
 
     def update_heads(self, batch: Mapping[str, torch.Tensor], x0: torch.Tensor, generator: torch.Generator,
                      optimizers: Mapping[str, Any]) -> dict[str, torch.Tensor]:
+        if self.heads_frozen:
+            return {}
         logs = super().update_heads(batch, x0, generator, optimizers)
         res = self.dynamics_residual(x0)  # (B, H-1, D)
         step_ok = torch.ones(res.shape[:2], dtype=torch.bool, device=res.device)

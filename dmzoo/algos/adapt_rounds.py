@@ -15,8 +15,9 @@ Each round
    store keys the observation was assembled from, the planned actions, rewards from the reward
    model, no terminals, the last step truncated; keys the planner does not model, e.g. success
    flags, are copied from the source rows the plan started at, and the card says which);
-4. fine-tunes the planner on the source training episodes plus every round's accepted episodes
-   (normalisers unchanged), exports it to ``<out_dir>/round<k>/export`` and, when ``eval`` is
+4. fine-tunes the planner's diffusion model on the source training episodes plus every round's
+   accepted episodes, which make up ``finetune.synthetic_fraction`` of the samples (normalisers,
+   value head and discriminator unchanged), exports it to ``<out_dir>/round<k>/export`` and, when ``eval`` is
    set, evaluates it.
 
 The acceptance rate and scores of every round go to ``<out_dir>/rounds.json``. Usage::
@@ -60,7 +61,7 @@ ROUND_DEFAULTS: dict[str, Any] = {
     "sampling": {},       # planner options for generation (candidates, steps, w_cg, ...)
     "filter": {"max_dynamics_error": None, "min_return": None, "dynamics_quantile": 0.9, "return_quantile": 0.5,
                "calibration_segments": 1024},
-    "finetune": {"steps": 500, "lr": 1.0e-4},
+    "finetune": {"steps": 500, "lr": 1.0e-4, "synthetic_fraction": 0.5},
     "eval": None,         # {"episodes": 30, "num_envs": 10, "seed": 0, "sampling": {...}}
     "seed": 0,
     "torch_threads": 1,
@@ -200,13 +201,51 @@ def write_synthetic_store(path: Path, datamodule: TrajectoryDataModule, generate
     return path
 
 
-class MergedTrajectoryDataModule(TrajectoryDataModule):
-    """A trajectory DataModule over the source's training episodes plus every episode of ``extra`` stores
-    (same keys and options; the extra stores add no validation episodes)."""
+class MixedSegments(torch.utils.data.Dataset):
+    """Segments of a real and a synthetic :class:`TrajectoryDataset`, the synthetic ones drawn with
+    probability ``synthetic_fraction`` per sample (a few hundred synthetic plans next to a million
+    real windows would otherwise never be seen). The synthetic windows are indexed cyclically."""
 
-    def __init__(self, dataset: str | os.PathLike, extra: Sequence[str | os.PathLike], **options: Any) -> None:
+    def __init__(self, real: TrajectoryDataset, synthetic: TrajectoryDataset, synthetic_fraction: float) -> None:
+        if not 0.0 < synthetic_fraction < 1.0:
+            raise ValueError(f"synthetic_fraction must be in (0, 1), got {synthetic_fraction}")
+        if len(synthetic) == 0:
+            raise ValueError("the synthetic dataset has no segments")
+        self.real, self.synthetic = real, synthetic
+        self.n_real = len(real)
+        self.n_synthetic = max(1, round(self.n_real * synthetic_fraction / (1.0 - synthetic_fraction)))
+
+    def __len__(self) -> int:
+        return self.n_real + self.n_synthetic
+
+    def __getitems__(self, indices: Sequence[int] | np.ndarray) -> dict[str, np.ndarray]:
+        idx = np.asarray(indices, dtype=np.int64)
+        is_real = idx < self.n_real
+        parts = []
+        if is_real.any():
+            parts.append(self.real.__getitems__(idx[is_real]))
+        if (~is_real).any():
+            parts.append(self.synthetic.__getitems__((idx[~is_real] - self.n_real) % len(self.synthetic)))
+        keys = set.intersection(*(set(p) for p in parts))
+        return {k: np.concatenate([p[k] for p in parts]) for k in sorted(keys)}
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        from dmzoo.data.windows import unbatch
+
+        return unbatch(self.__getitems__([index]), 0)
+
+
+class MergedTrajectoryDataModule(TrajectoryDataModule):
+    """A trajectory DataModule over the source's training episodes plus every episode of the ``extra``
+    stores (same keys and options; they add no validation episodes). With ``synthetic_fraction``
+    the extra episodes' segments make up that share of the training samples; without it they are
+    simply appended."""
+
+    def __init__(self, dataset: str | os.PathLike, extra: Sequence[str | os.PathLike],
+                 synthetic_fraction: float | None = None, **options: Any) -> None:
         super().__init__(dataset, **options)
         self.extra = [Path(p) for p in extra]
+        self.synthetic_fraction = synthetic_fraction
         self._options = options
 
     def setup(self, stage: str | None = None) -> None:
@@ -227,24 +266,35 @@ class MergedTrajectoryDataModule(TrajectoryDataModule):
         merged = EpisodeData(arrays={k: np.concatenate([np.asarray(p.arrays[k]) for p in parts]) for k in keys},
                              episode_ends=np.concatenate([p.episode_ends + o for p, o in zip(parts, offsets)]))
         first_extra = self.data.num_episodes
+        real_train = self.train_episodes
+        synthetic = np.arange(first_extra, merged.num_episodes)
         self.data = merged
-        self.train_episodes = np.concatenate([self.train_episodes, np.arange(first_extra, merged.num_episodes)])
-        self.train_dataset = self.make_dataset(merged, self.train_episodes)
+        self.train_episodes = np.concatenate([real_train, synthetic])
+        if self.synthetic_fraction is None:
+            self.train_dataset = self.make_dataset(merged, self.train_episodes)
+        else:
+            self.train_dataset = MixedSegments(self.make_dataset(merged, real_train), self.make_dataset(merged, synthetic),
+                                               float(self.synthetic_fraction))
         self.val_dataset = self.make_dataset(merged, self.val_episodes) if self.val_episodes.size else None
 
 
 def finetune(module: Any, datamodule: TrajectoryDataModule, steps: int, lr: float) -> None:
-    """``steps`` gradient iterations of the planner on ``datamodule`` with a cosine decay from ``lr``."""
+    """``steps`` gradient iterations of the diffusion model on ``datamodule`` with a cosine decay from
+    ``lr``; the value head and the discriminator stay frozen (see :mod:`dmzoo.algos.adapt_diffuser`)."""
     import lightning as L
 
     module.optimizer_params = {**module.optimizer_params, "lr": float(lr), "total_steps": int(steps)}
-    per_batch = len(module.optimizer_groups()) if hasattr(module, "optimizer_groups") else 1
+    module.heads_frozen = True
+    per_batch = len(module.optimizer_groups())  # Lightning's global_step counts optimizer steps
     trainer = L.Trainer(max_steps=int(steps) * per_batch, accelerator="cpu", devices=1, logger=False,
                         enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
                         num_sanity_val_steps=0, limit_val_batches=0)
     module.train()
-    trainer.fit(module, datamodule=datamodule)
-    module.eval()
+    try:
+        trainer.fit(module, datamodule=datamodule)
+    finally:
+        module.heads_frozen = False
+        module.eval()
 
 
 def evaluate_planner(module: Any, task: str, eval_cfg: Mapping[str, Any]) -> dict[str, float]:
@@ -320,7 +370,8 @@ def run_rounds(config: Mapping[str, Any]) -> list[dict[str, Any]]:
                    "key_map": source_dm.key_map or None, "max_episodes": source_dm.max_episodes,
                    "concat_keys": {n: [k_ if c == slice(None) else f"{k_}[{c.start or ''}:{c.stop or ''}]"
                                        for k_, c in parts] for n, parts in source_dm.concat_keys.items()} or None}
-        merged = MergedTrajectoryDataModule(source_dm.path, stores, **options)
+        merged = MergedTrajectoryDataModule(source_dm.path, stores,
+                                            synthetic_fraction=cfg["finetune"]["synthetic_fraction"], **options)
         finetune(module, merged, int(cfg["finetune"]["steps"]), float(cfg["finetune"]["lr"]))
         summary["export"] = str(save_export(module, out_dir / f"round{k}" / "export", overwrite=True,
                                             extra_config={"task": task, "dataset": train_cfg["task"]["dataset"],

@@ -13,6 +13,7 @@ from dmzoo.algos import load_export
 from dmzoo.algos.adapt_diffuser import AdaptDiffuser
 from dmzoo.algos.adapt_rounds import (
     MergedTrajectoryDataModule,
+    MixedSegments,
     filter_trajectories,
     generate,
     load_round_config,
@@ -110,6 +111,17 @@ def test_round_store_has_the_source_keys(maze_store: Path, tmp_path: Path) -> No
     merged.setup("fit")
     assert merged.data.num_episodes == source.num_episodes + 6
     assert len(merged.train_dataset) == len(dm.train_dataset) + 6  # one 8-step window per synthetic episode
+    # with a synthetic fraction the synthetic windows are drawn at that rate
+    mixed = MergedTrajectoryDataModule(maze_store, [path], synthetic_fraction=0.25, horizon=8, padding="none",
+                                       keys=["obs", "action", "reward"], concat_keys=CONCAT, batch_size=16)
+    mixed.setup("fit")
+    ds = mixed.train_dataset
+    assert isinstance(ds, MixedSegments) and ds.n_real == len(dm.train_dataset)
+    assert ds.n_synthetic == round(ds.n_real / 3)  # 0.25 / 0.75 of the real windows
+    batch = ds.__getitems__(np.arange(len(ds)))
+    synth_obs = data["obs"].reshape(6, 8, 4)
+    is_synth = np.array([any(np.array_equal(o[:, :4], e) for e in synth_obs) for o in batch["obs"]])
+    assert is_synth.sum() == ds.n_synthetic
 
 
 def test_round_config_rejects_unknown_keys() -> None:
@@ -146,3 +158,9 @@ def test_a_round_runs_end_to_end(maze_store: Path, tmp_path: Path) -> None:
     assert synth.keys == EpisodeStore.open(maze_store).keys and synth.num_episodes == 8
     loaded = load_export(s["export"])
     assert isinstance(loaded, AdaptDiffuser) and int(loaded.updates) == 4 + 3
+    # fine-tuning moved the diffusion model only: the value head and the discriminator are round 0's
+    before = load_export(tmp_path / "out" / "round0" / "export")
+    for name in ("value_fn", "dynamics", "reward_model"):
+        for a, b in zip(getattr(before, name).parameters(), getattr(loaded, name).parameters()):
+            assert torch.equal(a, b)
+    assert any(not torch.equal(a, b) for a, b in zip(before.model.parameters(), loaded.model.parameters()))
