@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
 STAMP := $(VENV)/.installed
 
-.PHONY: venv quickstart zoo-quickstart test bench clean
+.PHONY: venv quickstart test bench clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -21,9 +21,6 @@ venv: $(STAMP)
 
 quickstart: $(STAMP)
 	$(PY) scripts/quickstart.py
-
-zoo-quickstart: $(STAMP)
-	$(PY) scripts/zoo/quickstart.py
 
 test: $(STAMP)
 	MUJOCO_GL=egl $(PY) -m pytest -q -x --timeout=600 tests
