@@ -125,6 +125,24 @@ def _train(args: list[str]) -> int:
     return train_main(args)
 
 
+def _synthesize(args: list[str]) -> int:
+    from dmzoo.algos.synthesize import main as synthesize_main
+
+    return synthesize_main(args)
+
+
+def _pretrain(args: list[str]) -> int:
+    from dmzoo.algos.pretrained import main as pretrained_main
+
+    return pretrained_main(args)
+
+
+def _adapt(args: list[str]) -> int:
+    from dmzoo.algos.adapt_rounds import main as rounds_main
+
+    return rounds_main(args)
+
+
 COMMANDS: dict[str, tuple[Callable[[list[str]], int], str]] = {
     "train": (_train, "train an algorithm (Hydra overrides: algo=dp task=pusht trainer.max_steps=...)"),
     "eval": (eval_command, "evaluate a trained model by rollouts with any solver / step count"),
@@ -132,6 +150,9 @@ COMMANDS: dict[str, tuple[Callable[[list[str]], int], str]] = {
     "data": (_data, "import, inspect and generate datasets"),
     "zoo": (_zoo, "model zoo: list | pull NAME | push run=DIR name=NAME | card NAME"),
     "sweep": (_sweep, "score vs sampling steps per solver (model=NAME solvers=[..] steps=[..])"),
+    "synthesize": (_synthesize, "upsample a dataset with a trained synthesizer (model=NAME dataset=D size=N out=P)"),
+    "pretrain": (_pretrain, "train a shared pretrained piece (iql_critic | inverse_dynamics dataset=D out=P)"),
+    "adapt": (_adapt, "AdaptDiffuser self-evolution rounds (CONFIG.yaml [key=value ...])"),
 }
 
 
