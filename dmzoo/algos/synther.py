@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 import lightning as L
@@ -72,7 +72,7 @@ class SynthER(L.LightningModule):
             then ``schedule`` (``"cosine"`` to zero at ``total_steps`` or ``"constant"``).
         action_low / action_high: the action box (a number or one per dimension).
         terminal_threshold: a synthesised terminal value at or above it becomes ``True``.
-        batch_size: default number of transitions drawn per solver call in :meth:`synthesize`.
+        sample_batch_size: default number of transitions drawn per solver call in :meth:`synthesize`.
         seed: seeds the training noise.
     """
 
@@ -84,9 +84,10 @@ class SynthER(L.LightningModule):
                  network_params: Mapping[str, Any] | None = None, diffusion: Mapping[str, Any] | None = None,
                  sampling: Mapping[str, Any] | None = None, optimizer: Mapping[str, Any] | None = None,
                  action_low: float | Sequence[float] = -1.0, action_high: float | Sequence[float] = 1.0,
-                 terminal_threshold: float = 0.5, batch_size: int = 8192, seed: int = 0) -> None:
+                 terminal_threshold: float = 0.5, sample_batch_size: int = 8192, seed: int = 0) -> None:
         super().__init__()
-        for name, value in (("obs_dim", obs_dim), ("action_dim", action_dim), ("batch_size", batch_size)):
+        for name, value in (("obs_dim", obs_dim), ("action_dim", action_dim),
+                            ("sample_batch_size", sample_batch_size)):
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
         self.obs_dim, self.action_dim = obs_dim, action_dim
@@ -108,7 +109,7 @@ class SynthER(L.LightningModule):
         if any(lo >= hi for lo, hi in zip(self.action_low, self.action_high)):
             raise ValueError(f"action_low {self.action_low} must be below action_high {self.action_high}")
         self.terminal_threshold = float(terminal_threshold)
-        self.batch_size = int(batch_size)
+        self.sample_batch_size = int(sample_batch_size)
         self.seed = int(seed)
         self.save_hyperparameters(self.config_params())
 
@@ -145,7 +146,8 @@ class SynthER(L.LightningModule):
                 "network_params": copy.deepcopy(self.network_params), "diffusion": dict(self.diffusion_params),
                 "sampling": dict(self.sampling_defaults), "optimizer": copy.deepcopy(self.optimizer_params),
                 "action_low": list(self.action_low), "action_high": list(self.action_high),
-                "terminal_threshold": self.terminal_threshold, "batch_size": self.batch_size, "seed": self.seed}
+                "terminal_threshold": self.terminal_threshold, "sample_batch_size": self.sample_batch_size,
+                "seed": self.seed}
 
     # ------------------------------------------------------------------ data
     def pack(self, transitions: Mapping[str, Any]) -> torch.Tensor:
@@ -259,13 +261,14 @@ class SynthER(L.LightningModule):
 
     def iter_synthesize(self, n: int, *, solver: str | None = None, steps: int | None = None,
                         temperature: float | None = None, clip_to_data: bool | None = None,
-                        generator: torch.Generator | None = None, batch_size: int | None = None):
+                        generator: torch.Generator | None = None,
+                        batch_size: int | None = None) -> Iterator[dict[str, np.ndarray]]:
         """Yield :meth:`synthesize`'s output in chunks of at most ``batch_size`` transitions (streaming writes)."""
         if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise ValueError(f"n must be a positive int, got {n!r}")
         given = {"solver": solver, "steps": steps, "temperature": temperature, "clip_to_data": clip_to_data}
         opts = merged_options(self.sampling_defaults, {k: v for k, v in given.items() if v is not None}, "sampling")
-        chunk = self.batch_size if batch_size is None else int(batch_size)
+        chunk = self.sample_batch_size if batch_size is None else int(batch_size)
         if chunk < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
         was_training = self.training
