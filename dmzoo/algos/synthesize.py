@@ -68,7 +68,8 @@ def output_path(out: str | os.PathLike) -> Path:
     return Path(text).expanduser()
 
 
-def _source_layout(store: EpisodeStore, module: Any, drop_keys: Sequence[str]) -> dict[str, tuple[tuple[int, ...], str]]:
+def _source_layout(store: EpisodeStore, module: Any,
+                   drop_keys: Sequence[str]) -> dict[str, tuple[tuple[int, ...], str]]:
     """The output's ``key -> (per-step shape, dtype)``, after checking the source fits the synthesizer."""
     shapes = store.shapes()
     missing = [k for k in _REQUIRED if k not in shapes]
