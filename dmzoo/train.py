@@ -110,10 +110,20 @@ def build_datamodule(cfg: Mapping[str, Any]) -> Any:
     data = {**dict(task.get("data") or {}), **dict(algo.get("datamodule_params") or {})}
     common = {"batch_size": int(algo["batch_size"]), "seed": int(cfg.get("seed", 0)), "data_root": cfg.get("data_root")}
     if kind == "sequence":
-        obs_key, action_key = task.get("obs_key", "obs"), task.get("action_key", "action")
+        windows = {"horizon": int(algo["horizon"]), "obs_horizon": int(algo["obs_steps"]),
+                   "action_horizon": int(algo["action_steps"])}
+        action_key = task.get("action_key", "action")
+        if task.get("obs_type", "low_dim") == "image":
+            # camera frames stay on disk (read through the chunk cache); the low-dim part is
+            # assembled from column slices of store keys, e.g. ["state[:2]"] for PushT's agent position
+            image_key = task.get("image_key", "image")
+            key_map = {"image": image_key, **({"action": action_key} if action_key != "action" else {})}
+            data.setdefault("lazy_keys", [image_key])
+            return SequenceDataModule(task["dataset"], obs_keys=("image", "lowdim"), key_map=key_map,
+                                      concat_keys={"lowdim": list(task["lowdim_keys"])}, **windows, **common, **data)
+        obs_key = task.get("obs_key", "obs")
         key_map = {name: key for name, key in (("obs", obs_key), ("action", action_key)) if key != name}
-        return SequenceDataModule(task["dataset"], horizon=int(algo["horizon"]), obs_horizon=int(algo["obs_steps"]),
-                                  action_horizon=int(algo["action_steps"]), key_map=key_map or None, **common, **data)
+        return SequenceDataModule(task["dataset"], key_map=key_map or None, **windows, **common, **data)
     cls = TransitionDataModule if kind == "transition" else TrajectoryDataModule
     try:
         return cls(task["dataset"], **common, **data)
@@ -122,11 +132,19 @@ def build_datamodule(cfg: Mapping[str, Any]) -> Any:
 
 
 def _task_shapes(task: Mapping[str, Any]) -> tuple[Any, int, int]:
+    """``(task spec, obs_dim, action_dim)``; for image tasks ``obs_dim`` is the size of the low-dim part."""
     from dmzoo.envs import get_task
 
     spec = get_task(task["name"])
-    if task.get("obs_type", "low_dim") != "low_dim":
-        raise ValueError(f"task.obs_type={task.get('obs_type')!r}: the training CLI builds low-dim policies only")
+    obs_type = task.get("obs_type", "low_dim")
+    if obs_type not in ("low_dim", "image"):
+        raise ValueError(f"task.obs_type={obs_type!r}; expected 'low_dim' or 'image'")
+    if obs_type == "image":
+        lowdim = [m for m in spec.shape_meta["obs"].values() if m.get("type") == "low_dim"]
+        if spec.array_obs or len(lowdim) != 1 or not task.get("lowdim_keys"):
+            raise ValueError(f"task {spec.name!r} with obs_type=image needs one camera and one low-dim entry in its "
+                             f"observation and task.lowdim_keys naming the store columns; got {spec.shape_meta['obs']}")
+        return spec, int(math.prod(lowdim[0]["shape"])), int(spec.action_shape[0])
     obs_shape = spec.shape_meta["obs"]["obs"]["shape"] if spec.array_obs else None
     if obs_shape is None or len(obs_shape) != 1:
         raise ValueError(f"task {spec.name!r} has observation {spec.shape_meta['obs']}; expected one flat array")
@@ -170,7 +188,8 @@ def build_module(cfg: Mapping[str, Any], datamodule: Any | None = None) -> Any:
             "horizon": int(algo["horizon"]), "obs_steps": int(algo["obs_steps"]),
             "action_steps": int(algo["action_steps"]),
             "network": cfg["net"]["name"], "network_params": dict(cfg["net"].get("params") or {}),
-            "obs_encoder": dict(algo.get("obs_encoder") or {}), "diffusion": dict(cfg.get("diffusion") or {}),
+            "obs_encoder": dict(algo.get("obs_encoder") or {}), "obs_type": task.get("obs_type", "low_dim"),
+            "diffusion": dict(cfg.get("diffusion") or {}),
             "sampling": dict(algo.get("sampling") or {}), "optimizer": dict(algo.get("optimizer") or {}),
             "normalizer": algo.get("normalizer", "minmax"), "relative_action": algo.get("relative_action"),
             "seed": int(cfg.get("seed", 0)),
@@ -184,12 +203,16 @@ def build_module(cfg: Mapping[str, Any], datamodule: Any | None = None) -> Any:
     if datamodule is not None:
         datamodule.setup("fit")
         dims = datamodule.dims()
-        for key, want in (("obs", obs_dim), ("action", action_dim)):
+        obs_name = "lowdim" if task.get("obs_type") == "image" else "obs"
+        for key, want in ((obs_name, obs_dim), ("action", action_dim)):
             got = dims[key]
             if math.prod(got) != want:
                 raise ValueError(f"dataset {datamodule.path} has {key} of per-step shape {got}, but task "
                                  f"{spec.name!r} expects {want} numbers; pick the dataset of this task")
-        module.fit_normalizers(datamodule)
+        if obs_name == "lowdim":
+            module.fit_normalizers(datamodule, obs_key="lowdim")
+        else:
+            module.fit_normalizers(datamodule)
     return module
 
 

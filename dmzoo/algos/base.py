@@ -183,14 +183,26 @@ class ActionChunkPolicy(L.LightningModule):
 
     def compute_loss(self, batch: Mapping[str, Any]) -> torch.Tensor:
         """The denoising loss of a batch ``{"obs": (B, To, ...), "action": (B, H, A)}``."""
-        action = self.action_normalizer.normalize(batch["action"].float() - self._action_origin(batch["obs"]))
+        obs = batch["obs"] if "obs" in batch else self._image_obs(batch)
+        action = self.action_normalizer.normalize(batch["action"].float() - self._action_origin(obs))
         if action.shape[1:] != (self.horizon, self.action_dim):
             raise ValueError(f"batch actions have shape {tuple(action.shape[1:])}, expected "
                              f"({self.horizon}, {self.action_dim})")
-        obs = batch["obs"]
         if self.obs_type == "low_dim":
             obs = obs[:, : self.obs_steps]
         return self.model.loss(action, condition=self._condition(obs), generator=self._step_generator())
+
+    def _image_obs(self, batch: Mapping[str, Any]) -> dict[str, torch.Tensor]:
+        """A DataModule batch with flat ``image`` (B, To, H, W, 3) / ``lowdim`` keys as the encoder's dict."""
+        if self.obs_type != "image" or "image" not in batch or "lowdim" not in batch:
+            raise ValueError(f"batch has keys {sorted(batch)}; expected 'obs', or 'image' and 'lowdim' for an "
+                             "image policy")
+        image = batch["image"]
+        if image.dim() == 5 and image.shape[-1] in (1, 3):  # channels-last store rows -> (B, To, 1 view, C, H, W)
+            image = image.permute(0, 1, 4, 2, 3)
+        if image.dim() == 5:
+            image = image[:, :, None]
+        return {"image": image, "lowdim": batch["lowdim"]}
 
     def _step_generator(self) -> torch.Generator:
         rank = self.trainer.global_rank if self._trainer is not None else 0

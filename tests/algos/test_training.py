@@ -115,3 +115,32 @@ def test_multirun_sweep_trains_one_folder_per_job(tiny_overrides, tmp_path) -> N
         assert (tmp_path / "sweep" / job / "export" / "model.safetensors").is_file()
     seeds = [(tmp_path / "sweep" / job / "config.yaml").read_text() for job in ("0", "1")]
     assert "seed: 0" in seeds[0] and "seed: 1" in seeds[1]
+
+
+def test_image_task_trains_through_the_cli(tmp_path) -> None:
+    from dmzoo.data.store import EpisodeStore
+
+    rng = np.random.default_rng(0)
+    store = tmp_path / "pusht_image.zarr"
+    with EpisodeStore.create(store, attrs={"source": "unit"}) as s:
+        for _ in range(4):
+            n = 20
+            state = rng.uniform(0, 512, (n, 5)).astype(np.float32)
+            s.append_episode({"img": rng.integers(0, 256, (n, 16, 16, 3), dtype=np.uint8), "state": state,
+                              "action": state[:, :2] + rng.normal(0, 4, (n, 2)).astype(np.float32),
+                              "reward": np.zeros(n, np.float32), "terminal": np.zeros(n, bool),
+                              "truncated": np.arange(n) == n - 1})
+    cfg = compose_config([
+        "experiment=dp_pusht_image_cpu", f"task.dataset={store}", "trainer.max_steps=2", "algo.batch_size=8",
+        "algo.horizon=8", "algo.action_steps=4", "algo.optimizer.warmup_steps=1", "net.params.model_dim=8",
+        "net.params.emb_dim=8", "net.params.dim_mult=[1,2]", "diffusion.discrete_steps=10",
+        "algo.obs_encoder={embed_dim: 16, feature_dim: 8, crop_shape: [12, 12], widths: [4, 8], blocks: [1, 1], "
+        "num_keypoints: 4}", "callbacks.rollout=null", "logger.tensorboard=false", "trainer.enable_progress_bar=false",
+        "trainer.enable_model_summary=false", "torch_threads=1", f"run_dir={tmp_path / 'run'}"])
+    result = train(cfg)
+    assert result.metrics["global_step"] == 2
+    loaded = load_export(result.export_dir)
+    assert loaded.obs_type == "image" and loaded.obs_dim == 2
+    # the environment's layout: (B, To, 3, H, W) frames and the agent position
+    obs = {"image": rng.integers(0, 256, (3, 2, 3, 16, 16), dtype=np.uint8), "agent_pos": rng.uniform(0, 512, (3, 2, 2))}
+    assert loaded.act(obs, solver="ddim", steps=2).shape == (3, 4, 2)
