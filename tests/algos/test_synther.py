@@ -168,7 +168,14 @@ def test_learns_a_known_gaussian_transition_distribution(tmp_path: Path) -> None
     trainer = L.Trainer(max_steps=1500, accelerator="cpu", logger=False, enable_checkpointing=False,
                         enable_progress_bar=False, enable_model_summary=False, limit_val_batches=0)
     trainer.fit(module, datamodule=dm)
-    out = module.synthesize(4000, generator=torch.Generator().manual_seed(1))
+    store = upsample_dataset(module, path, tmp_path / "upsampled.zarr", 4000, seed=1)
+    out = EpisodeStore.open(store).load_memory()
+    # the upsampled store's normalisers (what a downstream algorithm fits) match the source's
+    synth_dm = TransitionDataModule(store, batch_size=256)
+    for key in ("obs", "action", "next_obs"):
+        a, b = synth_dm.normalizer(key), dm.normalizer(key)
+        torch.testing.assert_close(a.mean, b.mean, rtol=0, atol=0.05)
+        torch.testing.assert_close(a.std, b.std, rtol=0.15, atol=0)
     x = np.stack([out["obs"][:, 0], out["action"][:, 0], out["reward"], out["next_obs"][:, 0]], axis=1)
     mean = np.array([0.5, 0.0, 1.0, 0.5])
     cov = np.array([[0.09, 0.0, 0.18, 0.09],
