@@ -5,7 +5,8 @@ next observation, terminal flag) concatenated into one vector and standardised p
 a Gaussian normaliser whose statistics are buffers (the checkpoint is self-contained). The
 denoiser is the residual MLP ``LNResnet``, unconditional; the diffusion is VP in continuous time,
 so one checkpoint samples with every VP solver at any step count. The paper's configuration
-(CleanDiffuser, table 6) samples with DDIM in 128 steps at temperature 1.
+(CleanDiffuser, table 6) samples with DDIM in 128 steps at temperature 1; ``diffusion.family="edm"``
+trains the EDM model of SynthER's own implementation instead (Euler / Heun samplers).
 
 :meth:`SynthER.synthesize` returns transitions in the source's units: the normaliser is undone,
 ``terminal`` is thresholded to ``{0, 1}``, actions are clipped to the action box and, by default,
@@ -30,7 +31,7 @@ import numpy as np
 import torch
 
 from dmzoo.data.normalizers import make_normalizer
-from dmzoo.diffusion import VPDiffusion
+from dmzoo.diffusion import EDMDiffusion, VPDiffusion
 from dmzoo.nn import build_denoiser
 
 from .options import merged_options
@@ -42,7 +43,11 @@ FIELDS = ("obs", "action", "reward", "next_obs", "terminal")
 # repeats it and the CPU preset narrows it.
 NETWORK_DEFAULTS: dict[str, Any] = {"emb_dim": 128, "hidden_dim": 1024, "n_blocks": 6, "dropout": 0.0,
                                     "time_embedding": "fourier"}
-DIFFUSION_DEFAULTS: dict[str, Any] = {"schedule": "linear", "discrete_steps": None, "prediction": "noise"}
+DIFFUSION_DEFAULTS: dict[str, Any] = {"family": "vp", "schedule": "linear", "discrete_steps": None,
+                                      "prediction": "noise"}
+# SynthER's own implementation uses EDM (Karras et al. 2022); family "edm" selects it (Euler / Heun)
+EDM_DEFAULTS: dict[str, Any] = {"family": "edm", "sigma_data": 0.5, "sigma_min": 0.002, "sigma_max": 80.0,
+                                "rho": 7.0, "p_mean": -1.2, "p_std": 1.2}
 SAMPLING_DEFAULTS: dict[str, Any] = {"solver": "ddim", "steps": 128, "temperature": 1.0, "clip_to_data": True}
 OPTIMIZER_DEFAULTS: dict[str, Any] = {"lr": 3e-4, "weight_decay": 0.0, "betas": [0.9, 0.999], "warmup_steps": 0,
                                       "schedule": "cosine", "total_steps": 100_000}
@@ -64,8 +69,9 @@ class SynthER(L.LightningModule):
         obs_dim / action_dim: observation and action sizes of the source dataset.
         network / network_params: the denoiser (``LNResnet``) and its width options (``x_dim`` and
             ``cond_dim`` follow from the shapes).
-        diffusion: VP options (``schedule``, ``discrete_steps`` — ``None`` for continuous time —
-            and ``prediction``).
+        diffusion: ``family`` ``"vp"`` (default) with ``schedule``, ``discrete_steps`` (``None``:
+            continuous time) and ``prediction``; or ``"edm"`` with ``sigma_data``, ``sigma_min``,
+            ``sigma_max``, ``rho``, ``p_mean``, ``p_std`` (then sample with ``solver="heun"``).
         sampling: defaults of :meth:`synthesize`: ``solver``, ``steps``, ``temperature`` and
             ``clip_to_data`` (clip observations and rewards to the training range).
         optimizer: Adam(W) ``lr``, ``weight_decay``, ``betas``, ``warmup_steps`` of linear warm-up,
@@ -98,7 +104,11 @@ class SynthER(L.LightningModule):
         for reserved in ("x_dim", "cond_dim"):
             if reserved in self.network_params:
                 raise ValueError(f"network_params must not set {reserved!r}: it follows from obs_dim and action_dim")
-        self.diffusion_params = merged_options(DIFFUSION_DEFAULTS, diffusion, "diffusion")
+        family = dict(diffusion or {}).get("family", "vp")
+        if family not in ("vp", "edm"):
+            raise ValueError(f"diffusion.family must be 'vp' or 'edm', got {family!r}")
+        self.diffusion_params = merged_options(DIFFUSION_DEFAULTS if family == "vp" else EDM_DEFAULTS, diffusion,
+                                               f"diffusion ({family})")
         self.sampling_defaults = merged_options(SAMPLING_DEFAULTS, sampling, "sampling")
         self.optimizer_params = merged_options(OPTIMIZER_DEFAULTS, optimizer, "optimizer")
         if self.optimizer_params["schedule"] not in ("cosine", "constant"):
@@ -115,9 +125,8 @@ class SynthER(L.LightningModule):
 
         dim = self.transition_dim
         denoiser = build_denoiser(self.network, x_dim=dim, cond_dim=0, **self.network_params)
-        self.model = VPDiffusion(denoiser, None, schedule=self.diffusion_params["schedule"],
-                                 discrete_steps=self.diffusion_params["discrete_steps"],
-                                 prediction=self.diffusion_params["prediction"])
+        options = {k: v for k, v in self.diffusion_params.items() if k != "family"}
+        self.model = (VPDiffusion if family == "vp" else EDMDiffusion)(denoiser, None, **options)
         self.normalizer = make_normalizer("gaussian", feature_shape=dim)
         # training range of every field (clip_to_data); filled by fit_statistics
         self.register_buffer("data_min", torch.full((dim,), -math.inf))

@@ -252,3 +252,17 @@ def test_wrong_shapes_and_keys_are_refused(stores: dict[str, Path], tmp_path: Pa
         upsample_dataset(module, path, tmp_path / "i.zarr", 5)
     out = upsample_dataset(module, path, tmp_path / "i.zarr", 5, drop_keys=["info/goal"])
     assert EpisodeStore.open(out).keys == ["action", "next_obs", "obs", "reward"]
+
+
+def test_edm_family_trains_and_samples(stores: dict[str, Path]) -> None:
+    module = tiny_synther(stores["next"], diffusion={"family": "edm"}, sampling={"solver": "heun", "steps": 3})
+    batch = TransitionDataModule(stores["next"], batch_size=16)
+    batch.setup("fit")
+    loss = module.compute_loss(batch.train_dataset.__getitems__(np.arange(16)))
+    assert torch.isfinite(loss)
+    out = module.synthesize(5, generator=torch.Generator().manual_seed(0))
+    assert out["obs"].shape == (5, OBS) and np.all(np.isfinite(out["next_obs"]))
+    with pytest.raises(ValueError, match="unknown diffusion \\(edm\\) option"):
+        tiny_synther(stores["next"], diffusion={"family": "edm", "schedule": "linear"})
+    with pytest.raises(ValueError, match="diffusion.family must be"):
+        tiny_synther(stores["next"], diffusion={"family": "flow"})
