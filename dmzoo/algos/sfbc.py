@@ -12,8 +12,11 @@ critic, and action selection among behaviour samples.
   same in-sample principle (no out-of-data action is ever queried) learnt from transition batches
   in one run, and loadable pretrained (``pretrained_critic``).
 * **Selection.** Per state, ``candidates`` actions are drawn from the EMA behaviour model and scored
-  by ``min(Q1', Q2')``; ``selection="argmax"`` keeps the best one (the reference implementation's
-  evaluation), ``"softmax"`` draws one with probability ``softmax(alpha Q)`` (the SfBC paper's rule).
+  by ``min(Q1', Q2')``; ``selection="softmax"`` (default, the SfBC paper's rule) draws one with
+  probability ``softmax(alpha Q)``, ``"argmax"`` keeps the best one (the CleanDiffuser pipeline's
+  evaluation). On the generated Hopper medium-replay data after 4000 iterations the soft rule
+  scored higher (docs/results_sfbc_qgpo.md): a hard argmax over 50 candidates exploits the young
+  critic's errors.
 """
 
 from __future__ import annotations
@@ -61,7 +64,7 @@ class SfBC(IQLCriticMixin, OfflineRLPolicy):
 
     default_network = "SfBC_UNet"
     default_sampling: dict[str, Any] = {"solver": "ddpm", "steps": 5, "temperature": 0.5, "candidates": 50,
-                                        "selection": "argmax", "alpha": 20.0}
+                                        "selection": "softmax", "alpha": 20.0}
 
     def __init__(self, obs_dim: int, action_dim: int, network: str | None = None,
                  network_params: Mapping[str, Any] | None = None, diffusion: Mapping[str, Any] | None = None,

@@ -122,7 +122,7 @@ def test_sfbc_acts_with_the_highest_q_candidate() -> None:
     module = TINY["sfbc"]().eval()
     module.critic = _SumQ()
     obs = torch.randn(3, OBS)
-    out = module.act(obs, generator=torch.Generator().manual_seed(5), candidates=8)
+    out = module.act(obs, generator=torch.Generator().manual_seed(5), candidates=8, selection="argmax")
     # the same candidates again: the behaviour model sampled with the same seed
     rep = module.normalize_obs(obs).repeat_interleave(8, dim=0)
     s = module.sampling_defaults
