@@ -109,7 +109,9 @@ class SynthER(L.LightningModule):
             raise ValueError(f"diffusion.family must be 'vp' or 'edm', got {family!r}")
         self.diffusion_params = merged_options(DIFFUSION_DEFAULTS if family == "vp" else EDM_DEFAULTS, diffusion,
                                                f"diffusion ({family})")
-        self.sampling_defaults = merged_options(SAMPLING_DEFAULTS, sampling, "sampling")
+        # EDM has its own samplers: Heun unless told otherwise
+        family_sampling = {**SAMPLING_DEFAULTS, "solver": "heun"} if family == "edm" else SAMPLING_DEFAULTS
+        self.sampling_defaults = merged_options(family_sampling, sampling, "sampling")
         self.optimizer_params = merged_options(OPTIMIZER_DEFAULTS, optimizer, "optimizer")
         if self.optimizer_params["schedule"] not in ("cosine", "constant"):
             raise ValueError(f"optimizer.schedule must be 'cosine' or 'constant', got "

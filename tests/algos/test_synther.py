@@ -255,7 +255,8 @@ def test_wrong_shapes_and_keys_are_refused(stores: dict[str, Path], tmp_path: Pa
 
 
 def test_edm_family_trains_and_samples(stores: dict[str, Path]) -> None:
-    module = tiny_synther(stores["next"], diffusion={"family": "edm"}, sampling={"solver": "heun", "steps": 3})
+    module = tiny_synther(stores["next"], diffusion={"family": "edm"}, sampling={"steps": 3})
+    assert module.sampling_defaults["solver"] == "heun"
     batch = TransitionDataModule(stores["next"], batch_size=16)
     batch.setup("fit")
     loss = module.compute_loss(batch.train_dataset.__getitems__(np.arange(16)))
