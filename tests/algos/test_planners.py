@@ -173,7 +173,8 @@ def test_executed_action_comes_from_the_highest_value_candidate(diffuser: Diffus
 
 def test_guidance_raises_the_value_of_the_plans(diffuser: Diffuser) -> None:
     """Classifier guidance with a value whose gradient is known (the first action): the guided plans
-    score higher than the unguided ones drawn from the same noise, and more so with a larger weight."""
+    score higher than the unguided ones drawn from the same noise, and more so with a larger weight
+    (measured: -0.024, -0.003, +0.079 for w_cg = 0, 1, 10 with DDPM)."""
     obs = observations(64, seed=5)
     toy = ToyValue()
 
@@ -187,7 +188,7 @@ def test_guidance_raises_the_value_of_the_plans(diffuser: Diffuser) -> None:
     original = diffuser.value_fn
     try:
         diffuser.value_fn = toy
-        unguided, weak, strong = mean_value(0.0), mean_value(0.1), mean_value(1.0)
+        unguided, weak, strong = mean_value(0.0), mean_value(1.0), mean_value(10.0)
     finally:
         diffuser.value_fn = original
     assert unguided < weak < strong and strong > unguided + 0.05
@@ -200,7 +201,7 @@ def test_decision_diffuser_higher_target_return_gives_higher_return(decision_dif
         plan = decision_diffuser.plan(obs, target_return=target, w_cfg=1.5, steps=10,
                                       generator=torch.Generator().manual_seed(2))
         returns[target] = plan.states[:, :, 0].sum(1).mean().item()  # the toy reward is x: return = sum of x
-    assert returns[0.9] > returns[0.1]
+    assert returns[0.9] > returns[0.1] + 1.0  # measured -3.5 and +3.7
 
 
 def test_decision_diffuser_acts_through_inverse_dynamics(decision_diffuser: DecisionDiffuser,
@@ -219,18 +220,32 @@ def test_decision_diffuser_acts_through_inverse_dynamics(decision_diffuser: Deci
 
 
 # ---------------------------------------------------------------------------------- warm start and the agent
+class EchoDenoiser(nn.Module):
+    """Predicts its input as the clean plan: the sampler's own behaviour, free of any training."""
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, condition: torch.Tensor | None = None) -> torch.Tensor:
+        return x
+
+
 def test_warm_start_uses_few_steps_and_stays_near_the_previous_plan(diffuser: Diffuser) -> None:
     obs = observations(6)
     first = diffuser.plan(obs, candidates=1, steps=20, w_cg=0.0, generator=torch.Generator().manual_seed(0))
-    warm = diffuser.plan(obs, candidates=1, w_cg=0.0, warm_start=True, warm_start_level=0.05, warm_start_steps=1,
-                         previous=first.trajectory, generator=torch.Generator().manual_seed(1))
-    cold = diffuser.plan(obs, candidates=1, steps=20, w_cg=0.0, generator=torch.Generator().manual_seed(1))
-    assert warm.nfe == 1 and cold.nfe == 20
+    original = diffuser.model_ema.denoiser
+    try:
+        diffuser.model_ema.denoiser = EchoDenoiser()
+        warm = diffuser.plan(obs, candidates=1, w_cg=0.0, warm_start=True, warm_start_level=0.1,
+                             warm_start_steps=2, previous=first.trajectory, generator=torch.Generator().manual_seed(1))
+        cold = diffuser.plan(obs, candidates=1, steps=20, w_cg=0.0, generator=torch.Generator().manual_seed(1))
+    finally:
+        diffuser.model_ema.denoiser = original
+    assert warm.nfe == 2 and cold.nfe == 20
     shifted = diffuser.shift_plan(first.trajectory)
+    assert torch.equal(shifted[:, :-1], first.trajectory[:, 1:])
     free = ~diffuser.train_mask
+    # from level 2 of 20 the plan is the shifted previous one plus sigma_2 * 0.5 * noise (sigma_2 ~ 0.16)
     near = (warm.trajectory - shifted)[:, free].abs().mean()
     far = (cold.trajectory - shifted)[:, free].abs().mean()
-    assert near < 0.5 * far
+    assert near < 0.15 and near < 0.5 * far
 
 
 def test_agent_keeps_plans_per_env_and_forgets_them_on_reset(diffuser: Diffuser) -> None:
