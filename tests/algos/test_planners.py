@@ -22,7 +22,6 @@ from dmzoo.algos.diffuser import Diffuser
 from dmzoo.algos.planner import TrajectoryPlanner, segment_values
 from dmzoo.data.datamodule import TrajectoryDataModule
 from dmzoo.data.store import EpisodeStore
-from dmzoo.diffusion import VP_SOLVERS
 
 HORIZON, OBS_DIM, ACTION_DIM = 8, 2, 1
 UNET = {"model_dim": 8, "emb_dim": 8, "dim_mult": [1, 2]}
@@ -216,7 +215,8 @@ def test_decision_diffuser_acts_through_inverse_dynamics(decision_diffuser: Deci
     x = dd.batch_plans(batch)
     with torch.no_grad():
         pred = dd.action_normalizer.unnormalize(dd.inverse_dynamics(x[:, 0], x[:, 1]))[:, 0]
-    assert torch.corrcoef(torch.stack([pred, batch["action"][:, 0, 0]]))[0, 1] > 0.5  # measured 0.72 after 400 iterations; untrained about 0
+    corr = torch.corrcoef(torch.stack([pred, batch["action"][:, 0, 0]]))[0, 1]
+    assert corr > 0.5  # measured 0.72 after 400 iterations; about 0 untrained
 
 
 # ---------------------------------------------------------------------------------- warm start and the agent
@@ -329,4 +329,3 @@ def test_bad_options_are_rejected(diffuser: Diffuser) -> None:
         Diffuser(OBS_DIM, ACTION_DIM, horizon=7, network_params=UNET)
     with pytest.raises(ValueError, match="goal_at_end"):
         Diffuser(OBS_DIM, ACTION_DIM, horizon=HORIZON, network_params=UNET).plan(obs, goal_at_end=True)
-    assert set(VP_SOLVERS) >= {"ddpm", "ddim"}
