@@ -116,12 +116,12 @@ class PlannerAgent:
 
     def act(self, obs: Any) -> np.ndarray:
         """``(num_envs, action_steps, action_dim)`` actions for a batch of observations."""
-        use_previous = bool(self.sampling["warm_start"]) and self.previous is not None
+        batch = int(np.shape(obs)[0])
+        use_previous = (bool(self.sampling["warm_start"]) and self.previous is not None
+                        and self.previous.shape[0] == batch)  # a different number of envs starts afresh
         plan = self.planner.plan(obs, generator=self.generator,
                                  previous=self.previous if use_previous else None,
                                  previous_mask=self.valid if use_previous else None, **self.sampling)
-        if self.previous is not None and self.previous.shape[0] != plan.trajectory.shape[0]:
-            self.valid = None
         self.previous = plan.trajectory
         self.valid = torch.ones(plan.trajectory.shape[0], dtype=torch.bool, device=plan.trajectory.device)
         self.last_plan = plan
