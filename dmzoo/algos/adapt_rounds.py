@@ -7,9 +7,10 @@ Each round
    chosen plan as a synthetic trajectory of ``horizon`` steps;
 2. filters them with the discriminator of :class:`~dmzoo.algos.adapt_diffuser.AdaptDiffuser`:
    the dynamics error must not exceed ``max_dynamics_error`` and the value head's return
-   estimate must reach ``min_return``. Unset thresholds are calibrated on real segments: the
-   ``dynamics_quantile`` of the dynamics error of real plans, the ``return_quantile`` of the real
-   segments' values;
+   estimate must reach ``min_return``. Unset thresholds are calibrated (``filter.reference``) on
+   real segments: the ``dynamics_quantile`` of the dynamics error of real plans, the
+   ``return_quantile`` of the real segments' values; or on the generated plans themselves, which
+   keeps the most consistent and best-valued share of them;
 3. writes the accepted trajectories as episodes to ``<out_dir>/round<k>.zarr``, an
    :class:`~dmzoo.data.store.EpisodeStore` with the source's keys (states split back into the
    store keys the observation was assembled from, the planned actions, rewards from the reward
@@ -60,9 +61,10 @@ ROUND_DEFAULTS: dict[str, Any] = {
     "plan_batch": 64,     # start states per planner call
     "sampling": {},       # planner options for generation (candidates, steps, w_cg, ...)
     "filter": {"max_dynamics_error": None, "min_return": None, "dynamics_quantile": 0.9, "return_quantile": 0.5,
-               "calibration_segments": 1024},
+               "calibration_segments": 1024, "reference": "real"},
     "finetune": {"steps": 500, "lr": 1.0e-4, "synthetic_fraction": 0.5},
     "eval": None,         # {"episodes": 30, "num_envs": 10, "seed": 0, "sampling": {...}}
+    "eval_init": True,    # also evaluate the starting model (round 0) when eval is set
     "seed": 0,
     "torch_threads": 1,
 }
@@ -84,6 +86,8 @@ def round_config(config: Mapping[str, Any]) -> dict[str, Any]:
     for key in ("dynamics_quantile", "return_quantile"):
         if not 0.0 <= float(cfg["filter"][key]) <= 1.0:
             raise ValueError(f"filter.{key} must be in [0, 1], got {cfg['filter'][key]}")
+    if cfg["filter"]["reference"] not in ("real", "generated"):
+        raise ValueError(f"filter.reference must be 'real' or 'generated', got {cfg['filter']['reference']!r}")
     return cfg
 
 
@@ -102,9 +106,20 @@ def _batch(dataset: TrajectoryDataset, index: np.ndarray) -> dict[str, torch.Ten
 
 @torch.no_grad()
 def calibrate_thresholds(module: Any, dataset: TrajectoryDataset, filter_cfg: Mapping[str, Any],
-                         rng: np.random.Generator) -> tuple[float, float]:
-    """``(max_dynamics_error, min_return)``: given values, or quantiles over real training segments."""
+                         rng: np.random.Generator, generated: Mapping[str, np.ndarray] | None = None
+                         ) -> tuple[float, float]:
+    """``(max_dynamics_error, min_return)``: given values, or quantiles over the real training segments
+    (``reference: real``) or over the ``generated`` plans themselves (``reference: generated``: keep
+    the most consistent / best-valued share of what the planner produced)."""
     max_err, min_ret = filter_cfg["max_dynamics_error"], filter_cfg["min_return"]
+    if filter_cfg.get("reference", "real") == "generated":
+        if generated is None:
+            raise ValueError("filter.reference='generated' needs the generated plans")
+        if max_err is None:
+            max_err = float(np.quantile(generated["dynamics_error"], float(filter_cfg["dynamics_quantile"])))
+        if min_ret is None:
+            min_ret = float(np.quantile(generated["value"], float(filter_cfg["return_quantile"])))
+        return float(max_err), float(min_ret)
     if max_err is None:
         n = min(int(filter_cfg["calibration_segments"]), len(dataset))
         batch = _batch(dataset, rng.choice(len(dataset), n, replace=False))
@@ -342,14 +357,14 @@ def run_rounds(config: Mapping[str, Any]) -> list[dict[str, Any]]:
     generator = torch.Generator().manual_seed(int(cfg["seed"]))
     task = train_cfg["task"]["name"]
     summaries: list[dict[str, Any]] = []
-    if cfg["eval"] is not None:
+    if cfg["eval"] is not None and cfg["eval_init"]:
         summaries.append({"round": 0, "score": evaluate_planner(module, task, cfg["eval"])})
         _write_json(out_dir / "rounds.json", summaries)
     stores: list[Path] = []
     for k in range(1, int(cfg["rounds"]) + 1):
         dataset = source_dm.train_dataset
-        max_err, min_ret = calibrate_thresholds(module, dataset, cfg["filter"], rng)
         gen = generate(module, dataset, int(cfg["samples"]), int(cfg["plan_batch"]), cfg["sampling"], generator, rng)
+        max_err, min_ret = calibrate_thresholds(module, dataset, cfg["filter"], rng, gen)
         accepted = filter_trajectories(gen["dynamics_error"], gen["value"], max_err, min_ret)
         summary: dict[str, Any] = {
             "round": k, "generated": int(accepted.size), "accepted": int(accepted.sum()),

@@ -14,6 +14,7 @@ from dmzoo.algos.adapt_diffuser import AdaptDiffuser
 from dmzoo.algos.adapt_rounds import (
     MergedTrajectoryDataModule,
     MixedSegments,
+    calibrate_thresholds,
     filter_trajectories,
     generate,
     load_round_config,
@@ -124,6 +125,17 @@ def test_round_store_has_the_source_keys(maze_store: Path, tmp_path: Path) -> No
     assert is_synth.sum() == ds.n_synthetic
 
 
+def test_thresholds_from_the_generated_plans() -> None:
+    gen = {"dynamics_error": np.arange(11, dtype=float), "value": np.arange(11, dtype=float) * 2}
+    cfg = {"max_dynamics_error": None, "min_return": None, "dynamics_quantile": 0.3, "return_quantile": 0.8,
+           "reference": "generated"}
+    max_err, min_ret = calibrate_thresholds(None, None, cfg, np.random.default_rng(0), gen)
+    assert (max_err, min_ret) == (3.0, 16.0)  # quantiles of 0..10 and 0..20
+    keep = filter_trajectories(gen["dynamics_error"], gen["value"][::-1], max_err, min_ret)
+    np.testing.assert_array_equal(np.nonzero(keep)[0], [0, 1, 2])  # low error and value 20, 18, 16
+    assert calibrate_thresholds(None, None, {**cfg, "max_dynamics_error": 0.5}, np.random.default_rng(0), gen)[0] == 0.5
+
+
 def test_round_config_rejects_unknown_keys() -> None:
     with pytest.raises(ValueError, match="unknown rounds config"):
         round_config({"roundz": 2})
@@ -131,6 +143,8 @@ def test_round_config_rejects_unknown_keys() -> None:
         round_config({"filter": {"max_error": 1.0}})
     with pytest.raises(ValueError, match="return_quantile"):
         round_config({"filter": {"return_quantile": 1.5}})
+    with pytest.raises(ValueError, match="reference"):
+        round_config({"filter": {"reference": "both"}})
 
 
 def test_a_round_runs_end_to_end(maze_store: Path, tmp_path: Path) -> None:
