@@ -267,3 +267,17 @@ def test_edm_family_trains_and_samples(stores: dict[str, Path]) -> None:
         tiny_synther(stores["next"], diffusion={"family": "edm", "schedule": "linear"})
     with pytest.raises(ValueError, match="diffusion.family must be"):
         tiny_synther(stores["next"], diffusion={"family": "flow"})
+
+
+def test_bare_out_name_goes_into_the_dataset_root(stores: dict[str, Path], tmp_path: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    from dmzoo.algos.synthesize import output_path
+
+    monkeypatch.setenv("DMZOO_DATA_DIR", str(tmp_path))
+    assert output_path("hopper_synth") == tmp_path / "hopper_synth.zarr"
+    assert output_path(tmp_path / "x.zarr") == tmp_path / "x.zarr"
+    upsample_dataset(tiny_synther(stores["next"]), stores["next"], "toy_synth", 12)
+    # the new store trains by name, like any generated dataset
+    dm = TransitionDataModule("toy_synth", batch_size=4)
+    dm.setup("fit")
+    assert len(dm.train_dataset) == 12
