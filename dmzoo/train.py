@@ -250,7 +250,11 @@ def build_callbacks(cfg: Mapping[str, Any], run_dir: Path, module: Any | None = 
     out: list[Any] = [LearningRateMonitor(logging_interval="step")]
     if section.get("ema") is not None and not internal_ema:
         out.append(EMA(**section["ema"]))
-    if section.get("rollout") is not None:
+    acts = module is None or callable(getattr(module, "make_agent", None))
+    if section.get("rollout") is not None and not acts:  # a synthesizer: nothing to roll out
+        print(f"note: {type(module).__name__} does not act in an environment; rollout evaluation is skipped",
+              file=sys.stderr)
+    if section.get("rollout") is not None and acts:
         roll = scaled(dict(section["rollout"]), "every_n_steps")
         algo = cfg["algo"]
         if "obs_steps" in algo:  # chunk policies; other agents say it themselves (or take raw observations)
