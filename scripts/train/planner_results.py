@@ -47,6 +47,34 @@ class TimedAgent:
         return action
 
 
+class MazeControllerAgent:
+    """The waypoint controller that generated the PointMaze datasets, on flattened observations
+    ``[x, y, vx, vy, goal_x, goal_y]``: the data's own behaviour under the same evaluation."""
+
+    def __init__(self, task: str) -> None:
+        from dmzoo.data.generate.pointmaze import MazeWaypointController
+        from dmzoo.envs import get_task
+
+        env = get_task(task).make_env(max_episode_steps=1)
+        self.controller = MazeWaypointController(env.unwrapped.maze)
+        env.close()
+
+    def act(self, obs: Any) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float64)
+        return np.stack([self.controller.act(o[:4], o[4:6]) for o in obs]).astype(np.float32)
+
+
+def run_controller(task: str, episodes: int, num_envs: int, seed: int) -> dict[str, Any]:
+    from dmzoo.envs import evaluate
+
+    result = evaluate(MazeControllerAgent(task), task, episodes=episodes, num_envs=num_envs, seed=seed)
+    success = np.array([r.success for r in result.records], dtype=np.float64)
+    n = len(result.records)
+    return {"variant": "dataset_controller", "episodes": n, "seed": seed, "success_rate": float(success.mean()),
+            "success_stderr": float(success.std(ddof=1) / np.sqrt(n)), "score": result.summary["score"],
+            "score_stderr": result.summary["score_stderr"], "return_mean": result.summary["return_mean"]}
+
+
 def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
     """``"name:key=value,key=value"`` -> (name, options); values are parsed as YAML scalars."""
     name, _, rest = text.partition(":")
@@ -86,7 +114,9 @@ def run_variant(module: Any, task: str, name: str, opts: dict[str, Any], episode
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--export", required=True, help="export folder (config.yaml + model.safetensors)")
+    parser.add_argument("--export", default=None, help="export folder (config.yaml + model.safetensors)")
+    parser.add_argument("--controller", action="store_true",
+                        help="also evaluate the PointMaze datasets' waypoint controller (reference)")
     parser.add_argument("--task", required=True)
     parser.add_argument("--episodes", type=int, default=30)
     parser.add_argument("--num-envs", type=int, default=10)
@@ -100,9 +130,15 @@ def main(argv: list[str] | None = None) -> None:
     from dmzoo.algos import load_export
 
     torch.set_num_threads(args.threads)
-    module = load_export(args.export)
     rows = []
-    for text in args.variant or ["default:"]:
+    if args.controller:
+        row = run_controller(args.task, args.episodes, args.num_envs, args.seed)
+        print(json.dumps(row), flush=True)
+        rows.append(row)
+    if args.export is None and not args.controller:
+        parser.error("pass --export and / or --controller")
+    module = load_export(args.export) if args.export is not None else None
+    for text in (args.variant or ["default:"]) if module is not None else []:
         name, opts = parse_variant(text)
         row = run_variant(module, args.task, name, opts, args.episodes, args.num_envs, args.seed)
         row["export"] = str(args.export)
