@@ -15,5 +15,9 @@ params:
   ema_start: 1000
   discount: 0.99
   optimizer: {lr: 3.0e-4, schedule: cosine}
+  # a critic trained by `dmzoo pretrain iql_critic ...` (export folder or zoo name); frozen unless
+  # freeze_critic=false (null: frozen iff pretrained)
+  pretrained_critic: null
+  freeze_critic: null
   sampling: {solver: ddpm, steps: 5, temperature: 0.5, candidates: 256, weight: expectile, beta: 10.0,
              selection: sample}
