@@ -329,3 +329,27 @@ def test_bad_options_are_rejected(diffuser: Diffuser) -> None:
         Diffuser(OBS_DIM, ACTION_DIM, horizon=7, network_params=UNET)
     with pytest.raises(ValueError, match="goal_at_end"):
         Diffuser(OBS_DIM, ACTION_DIM, horizon=HORIZON, network_params=UNET).plan(obs, goal_at_end=True)
+
+
+# ---------------------------------------------------------------------------------- configs
+PRESETS = ["diffuser_pointmaze_umaze", "diffuser_pointmaze_medium", "diffuser_pointmaze_umaze_cpu",
+           "decision_diffuser_pointmaze_umaze", "decision_diffuser_pointmaze_medium",
+           "decision_diffuser_pointmaze_umaze_cpu", "decision_diffuser_pointmaze_medium_cpu"]
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_planner_presets_build(preset: str) -> None:
+    from dmzoo.train import build_module, compose_config
+
+    cfg = compose_config([f"experiment={preset}"])
+    module = build_module(cfg)
+    assert isinstance(module, TrajectoryPlanner)
+    assert module.horizon == 32 and module.goal_dims == [4, 5] and module.position_dims == [0, 1]
+    assert module.obs_dim == 6 and module.action_dim == 2
+    assert cfg["task"]["data"]["concat_keys"] == {"obs": ["obs", "info/goal"]}
+    paper = not preset.endswith("_cpu")
+    if paper:  # the paper's planner table: 20 steps, 64 candidates for Diffuser, batch 64, lr 3e-4
+        assert module.sampling_defaults["steps"] == 20 and cfg["algo"]["batch_size"] == 64
+        assert module.optimizer_params["lr"] == 3e-4
+        assert module.sampling_defaults["candidates"] == (64 if isinstance(module, Diffuser) else 1)
+        assert module.sampling_defaults["solver"] == ("ddpm" if isinstance(module, Diffuser) else "ddim")
