@@ -334,7 +334,8 @@ def test_bad_options_are_rejected(diffuser: Diffuser) -> None:
 # ---------------------------------------------------------------------------------- configs
 PRESETS = ["diffuser_pointmaze_umaze", "diffuser_pointmaze_medium", "diffuser_pointmaze_umaze_cpu",
            "decision_diffuser_pointmaze_umaze", "decision_diffuser_pointmaze_medium",
-           "decision_diffuser_pointmaze_umaze_cpu", "decision_diffuser_pointmaze_medium_cpu"]
+           "decision_diffuser_pointmaze_umaze_cpu", "decision_diffuser_pointmaze_medium_cpu",
+           "diffuser_pointmaze_medium_cpu"]
 
 
 @pytest.mark.parametrize("preset", PRESETS)
