@@ -37,13 +37,13 @@ params:
     - 0.999
     warmup_steps: 200
     schedule: cosine
-    total_steps: 1500
+    total_steps: 14000
   normalizer: minmax
   seed: 0
 task: pusht
 dataset: pusht-state
 train:
-  steps: 1500
+  steps: 14000
   seed: 0
   ema:
     max_decay: 0.9999
