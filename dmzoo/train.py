@@ -12,6 +12,12 @@ Command line (Hydra overrides)::
     dmzoo train algo=dp task=pusht trainer.max_steps=2000
     python -m dmzoo.train experiment=dp_pusht_cpu
     dmzoo train -m algo=dp,dbc seed=0,1        # a multirun sweep, one run folder per job
+    dmzoo train experiment=dql_hopper_medium_cpu   # offline RL, planners, synthesizers: the same path
+
+Action-chunk policies (``datamodule = "sequence"``) get their windows from ``algo``; every other
+algorithm declares its DataModule (``transition`` or ``trajectory``) and takes its constructor
+arguments from the ``net`` / ``diffusion`` groups and ``algo.params`` (see :func:`build_module`).
+``trainer.max_steps`` counts gradient iterations (batches) for every algorithm.
 
 A run folder holds ``config.yaml`` (the resolved config), ``checkpoints/`` (Lightning checkpoints
 for resuming: ``resume=last``), ``csv/`` and ``tensorboard/`` logs, ``metrics.json`` and
