@@ -5,7 +5,7 @@ sampling options; the agent is wrapped to time each planning call both in wall-c
 the calling thread's CPU time (the second is what other processes on a shared machine do not
 inflate). Prints one JSON line per variant and writes them all to ``--out``.
 
-    python scripts/train/planner_results.py --export /tmp/runs/diffuser/export --task pointmaze-umaze \\
+    python scripts/train/planner_results.py --export runs/diffuser/export --task pointmaze-umaze \\
         --episodes 30 --variant plan: --variant warm:warm_start=true --out results.json
 """
 

@@ -1,7 +1,7 @@
 """SynthER on hopper_medium_replay: train, measure fidelity, upsample, and compare one offline-RL
 algorithm trained on the original vs the SynthER-augmented data (docs/results_synther.md).
 
-    DMZOO_DATA_DIR=<datasets> python scripts/train/synther_results.py --root /tmp/synther_runs
+    DMZOO_DATA_DIR=<datasets> python scripts/train/synther_results.py --root runs/synther-study
 
 Stages (each skips work whose output exists, so an interrupted run continues):
 

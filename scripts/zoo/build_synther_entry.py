@@ -9,8 +9,8 @@ simulator, reward error, terminal agreement) next to it. The entry is staged in 
 folder, checked (checksums, it loads, ``synthesize()`` returns finite transitions) and renamed
 into place.
 
-    python scripts/zoo/build_synther_entry.py --run /tmp/synther_runs/synther \
-        --results /tmp/synther_runs/results.json --name hopper-medium-replay-synther --steps 32 \
+    python scripts/zoo/build_synther_entry.py --run runs/synther-study/synther \
+        --results runs/synther-study/results.json --name hopper-medium-replay-synther --steps 32 \
         --command "dmzoo train experiment=synther_hopper_medium_replay_cpu"
 """
 
