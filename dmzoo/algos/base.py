@@ -21,7 +21,6 @@ step, so a resumed run draws exactly the noise an uninterrupted one draws and DD
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -33,6 +32,7 @@ from dmzoo.data.normalizers import make_normalizer
 from dmzoo.diffusion import Guidance, VPDiffusion
 
 from .networks import build_policy_networks
+from .optim import adamw_warmup_cosine
 from .options import merged_options
 
 DIFFUSION_DEFAULTS: dict[str, Any] = {"schedule": "cosine", "discrete_steps": 100, "prediction": "noise"}
@@ -234,23 +234,7 @@ class ActionChunkPolicy(L.LightningModule):
         return loss
 
     def configure_optimizers(self) -> Any:
-        p = self.optimizer_params
-        opt = torch.optim.AdamW(self.parameters(), lr=float(p["lr"]), weight_decay=float(p["weight_decay"]),
-                                betas=tuple(float(b) for b in p["betas"]))
-        warmup, total, kind = int(p["warmup_steps"]), max(int(p["total_steps"]), 1), p["schedule"]
-        if kind not in ("cosine", "constant"):
-            raise ValueError(f"optimizer.schedule must be 'cosine' or 'constant', got {kind!r}")
-
-        def factor(step: int) -> float:
-            if step < warmup:
-                return (step + 1) / warmup
-            if kind == "constant":
-                return 1.0
-            progress = min((step - warmup) / max(total - warmup, 1), 1.0)
-            return 0.5 * (1.0 + math.cos(math.pi * progress))
-
-        sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+        return adamw_warmup_cosine(self.parameters(), self.optimizer_params)
 
     # ------------------------------------------------------------------ inference
     def _as_obs(self, obs: Any) -> Any:

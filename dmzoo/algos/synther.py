@@ -34,6 +34,7 @@ from dmzoo.data.normalizers import make_normalizer
 from dmzoo.diffusion import EDMDiffusion, VPDiffusion
 from dmzoo.nn import build_denoiser
 
+from .optim import adamw_warmup_cosine
 from .options import merged_options
 from .registry import register_algorithm
 
@@ -228,20 +229,7 @@ class SynthER(L.LightningModule):
         return loss
 
     def configure_optimizers(self) -> Any:
-        p = self.optimizer_params
-        opt = torch.optim.AdamW(self.parameters(), lr=float(p["lr"]), weight_decay=float(p["weight_decay"]),
-                                betas=tuple(float(b) for b in p["betas"]))
-        warmup, total, kind = int(p["warmup_steps"]), max(int(p["total_steps"]), 1), p["schedule"]
-
-        def factor(step: int) -> float:
-            if step < warmup:
-                return (step + 1) / warmup
-            if kind == "constant":
-                return 1.0
-            return 0.5 * (1.0 + math.cos(math.pi * min((step - warmup) / max(total - warmup, 1), 1.0)))
-
-        sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+        return adamw_warmup_cosine(self.parameters(), self.optimizer_params)
 
     # ------------------------------------------------------------------ synthesis
     @torch.no_grad()
