@@ -24,6 +24,7 @@ import os
 import re
 import shutil
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,6 +48,33 @@ def default_zoo_root() -> Path:
 def shipped_zoo_root() -> Path:
     """The project's ``zoo_cards/`` folder (next to the ``dmzoo`` package in a source checkout)."""
     return Path(__file__).resolve().parents[2] / "zoo_cards"
+
+
+def write_shipped_entry(out: str | os.PathLike, name: str, stage: Callable[[Path], None],
+                        check: Callable[[Path], None] | None = None) -> Path:
+    """Build the entry ``out/name`` in a temporary folder beside it and swap it in, replacing an older one.
+
+    ``stage(folder)`` writes the entry's files; the folder is then verified (:func:`verify_folder`)
+    and, if given, ``check(folder)`` runs; only then does it take the entry's place. On any failure
+    the temporary folder is removed and the previous entry stays as it was.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", dir=out))
+    try:
+        stage(tmp)
+        verify_folder(tmp)
+        if check is not None:
+            check(tmp)
+        tmp.chmod(0o755)  # mkdtemp creates 0700
+        target = out / name
+        if target.exists():
+            shutil.rmtree(target)
+        tmp.rename(target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return target
 
 
 def check_name(name: str) -> str:

@@ -12,16 +12,13 @@ entry in ``zoo_cards/<name>/`` through a temporary folder and a rename.
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
-import tempfile
-from pathlib import Path
 
 from dmzoo.algos.export import load_export, read_config
 from dmzoo.envs.agent import resolve_agent
 from dmzoo.envs.evaluate import evaluate
 from dmzoo.zoo.api import dataset_card, find_export, stage_entry
-from dmzoo.zoo.local import revision_id, shipped_zoo_root, verify_folder
+from dmzoo.zoo.local import revision_id, shipped_zoo_root, write_shipped_entry
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,22 +64,10 @@ def main(argv: list[str] | None = None) -> int:
     lines += [f"| {r['solver']} | {r['steps']} | {r['score']:.3f} | "
               f"[{r['score_ci_low']:.3f}, {r['score_ci_high']:.3f}] "
               f"| {r['success_rate']:.2f} |" for r in table]
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{args.name}.", dir=out))
-    try:
-        stage_entry(export, tmp, args.name, task=task, dataset=dataset, evaluation=evaluation,
-                    default_solver=best["solver"], default_steps=args.steps, training_command=args.command,
-                    data_card=dataset_card(dataset), description="\n".join(lines).strip())
-        verify_folder(tmp)
-        tmp.chmod(0o755)  # mkdtemp creates 0700
-        target = out / args.name
-        if target.exists():
-            shutil.rmtree(target)
-        tmp.rename(target)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    target = write_shipped_entry(args.out, args.name, lambda folder: stage_entry(
+        export, folder, args.name, task=task, dataset=dataset, evaluation=evaluation,
+        default_solver=best["solver"], default_steps=args.steps, training_command=args.command,
+        data_card=dataset_card(dataset), description="\n".join(lines).strip()))
     print(f"wrote {target} (revision {revision_id(target)})")
     return 0
 

@@ -19,9 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -73,7 +71,7 @@ def synthesizer_evaluation(results: dict[str, Any], solver: str, steps: int) -> 
 def main(argv: list[str] | None = None) -> int:
     from dmzoo.algos.export import read_config
     from dmzoo.zoo.api import dataset_card, find_export, load, stage_entry
-    from dmzoo.zoo.local import revision_id, shipped_zoo_root, verify_folder
+    from dmzoo.zoo.local import revision_id, shipped_zoo_root, write_shipped_entry
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--run", required=True, help="run folder of `dmzoo train` (or an export folder)")
@@ -99,26 +97,19 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     dataset = config.get("dataset")
     body = [args.description.strip(), "", "Measured on this project's machine (shared 2-core CPU):", "", *lines]
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{args.name}.", dir=out))
-    try:
-        stage_entry(export, tmp, args.name, task=config.get("task"), dataset=dataset, evaluation=evaluation,
+
+    def stage(folder: Path) -> None:
+        stage_entry(export, folder, args.name, task=config.get("task"), dataset=dataset, evaluation=evaluation,
                     default_solver=args.solver, default_steps=args.steps, training_command=args.command,
                     data_card=dataset_card(dataset), tags=["synthesizer", "data-augmentation"],
                     description="\n".join(body).strip())
-        verify_folder(tmp)
-        sample = load(tmp).synthesize(16)  # the staged entry loads and samples with its card's defaults
+
+    def samples_finite(folder: Path) -> None:
+        sample = load(folder).synthesize(16)  # the staged entry loads and samples with its card's defaults
         if not all(np.all(np.isfinite(v)) for v in sample.values()):
             raise ValueError("the staged synthesizer produced non-finite transitions")
-        tmp.chmod(0o755)  # mkdtemp creates 0700
-        target = out / args.name
-        if target.exists():
-            shutil.rmtree(target)
-        tmp.rename(target)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+
+    target = write_shipped_entry(args.out, args.name, stage, check=samples_finite)
     print(f"wrote {target} (revision {revision_id(target)})")
     return 0
 

@@ -168,3 +168,24 @@ def test_card_default_sampling_becomes_the_module_default(export_dir, zoo):
     loaded.make_agent()
     assert TinyPolicy.agent_requests == [("ddpm", 7)]
     assert TinyPolicy().sampling_defaults == {"solver": "ddim", "steps": 10}  # the class default is untouched
+
+
+def test_shipped_entry_is_swapped_in_whole_or_not_at_all(export_dir, tmp_path):
+    from dmzoo.zoo.api import stage_entry
+    from dmzoo.zoo.local import revision_id, write_shipped_entry
+
+    out = tmp_path / "cards"
+    first = write_shipped_entry(out, "tiny", lambda f: stage_entry(export_dir, f, "tiny", task="toy", description="one"))
+    before = revision_id(first)
+
+    def failing_check(folder):
+        raise ValueError("staged entry rejected")
+
+    with pytest.raises(ValueError, match="rejected"):
+        write_shipped_entry(out, "tiny", lambda f: stage_entry(export_dir, f, "tiny", task="toy", description="two"),
+                            check=failing_check)
+    assert revision_id(out / "tiny") == before and sorted(p.name for p in out.iterdir()) == ["tiny"]
+    second = write_shipped_entry(out, "tiny", lambda f: stage_entry(export_dir, f, "tiny", task="toy",
+                                                                    description="two"))
+    assert second == out / "tiny" and revision_id(second) != before and "two" in (second / "README.md").read_text()
+    assert oct(second.stat().st_mode & 0o777) == "0o755"
