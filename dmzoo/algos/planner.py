@@ -340,18 +340,7 @@ class TrajectoryPlanner(OfflineRLPolicy):
         clean), for training heads on noisy plans. Discrete models include level 0 (clean plans),
         so a head can also score finished plans."""
         assert self.model is not None
-        b = x0.shape[0]
-        if self.model.discrete:
-            levels = torch.randint(0, self.model.table.T + 1, (b,), generator=generator)
-            alpha, sigma = self.model.table.alpha[levels], self.model.table.sigma[levels]
-            t_in = levels.to(x0.device, x0.dtype)
-        else:
-            s = self.model.schedule
-            t = s.t_min + (s.t_max - s.t_min) * torch.rand(b, generator=generator, dtype=torch.float64)
-            alpha, sigma, t_in = s.alpha(t), s.sigma(t), t.to(x0.device, x0.dtype)
-        view = (b,) + (1,) * (x0.dim() - 1)
-        eps = torch.randn(x0.shape, generator=generator, dtype=x0.dtype).to(x0.device)
-        xt = alpha.to(x0.device, x0.dtype).view(view) * x0 + sigma.to(x0.device, x0.dtype).view(view) * eps
+        xt, t_in, _ = self.model.noised(x0, generator, min_level=0)
         return torch.where(self.train_mask, x0, xt), t_in
 
     def clean_time(self, batch: int) -> torch.Tensor:

@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from dmzoo.diffusion import Guidance, VPDiffusion
+from dmzoo.diffusion import Guidance
 from dmzoo.nn import TwinQ
 from dmzoo.nn.classifiers import MLPClassifier
 
@@ -61,25 +61,6 @@ def cep_loss(energy: torch.Tensor, q: torch.Tensor, beta: float) -> torch.Tensor
 def in_support_value(next_q: torch.Tensor, q_beta: float) -> torch.Tensor:
     """``sum_j softmax_j(beta_Q q_j) q_j`` per row of ``next_q (B, K)``: a soft maximum over fake actions."""
     return (torch.softmax(float(q_beta) * next_q, dim=1) * next_q).sum(dim=1)
-
-
-def noised(diffusion: VPDiffusion, x0: torch.Tensor,
-           generator: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(x_t, t_in)``: every group of ``x0 (B, K, A)`` noised to one time per row ``b`` drawn as the
-    diffusion's own loss draws it; ``t_in (B,)`` is the network time input (level or ``t``)."""
-    b, dev = x0.shape[0], x0.device
-    if diffusion.discrete:
-        levels = torch.randint(1, diffusion.table.T + 1, (b,), generator=generator, device="cpu")
-        t_in = levels.to(dev, x0.dtype)
-        alpha, sigma = diffusion.table.alpha[levels], diffusion.table.sigma[levels]
-    else:
-        s = diffusion.schedule
-        t = s.t_min + (s.t_max - s.t_min) * torch.rand(b, generator=generator, device="cpu", dtype=torch.float64)
-        t_in = t.to(dev, x0.dtype)
-        alpha, sigma = s.alpha(t), s.sigma(t)
-    alpha, sigma = alpha.to(dev, x0.dtype).view(b, 1, 1), sigma.to(dev, x0.dtype).view(b, 1, 1)
-    eps = torch.randn(x0.shape, generator=generator, device="cpu", dtype=x0.dtype).to(dev)
-    return alpha * x0 + sigma * eps, t_in
 
 
 class EnergyGuide(nn.Module):
@@ -217,7 +198,7 @@ class QGPO(OfflineRLPolicy):
         b, k, a = fake.shape
         with torch.no_grad():
             q = self.fake_q(obs_n, fake, target=False)
-        xt, t_in = noised(self.actor, fake, generator)
+        xt, t_in, _ = self.actor.noised(fake, generator)
         f = self.energy(xt.reshape(b * k, a), t_in.repeat_interleave(k), obs_n.repeat_interleave(k, dim=0))
         return cep_loss(f.reshape(b, k), q, self.cep_beta)
 

@@ -144,14 +144,18 @@ class VPDiffusion(DiffusionModel):
         return [self._point_at_time(t) for t in continuous_times(s, steps, step_schedule, t_start=t_start).tolist()]
 
     # ------------------------------------------------------------------ training
-    def loss(self, x0: torch.Tensor, condition: torch.Tensor | None = None, fix_mask: torch.Tensor | None = None,
-             loss_weight: torch.Tensor | None = None, noise: torch.Tensor | None = None, reduction: str = "mean",
-             generator: torch.Generator | None = None) -> torch.Tensor:
-        """Denoising score matching: regress the noise (or the data) from ``x_t = alpha x0 + sigma eps``."""
-        self.check_training_inputs(x0, fix_mask, loss_weight, noise)
+    def noised(self, x0: torch.Tensor, generator: torch.Generator | None = None, noise: torch.Tensor | None = None,
+               min_level: int = 1) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(x_t, t_in, eps)``: each row of ``x0`` noised to its own random training time.
+
+        Times are drawn as training draws them: a level in ``[min_level, T]`` for a discrete model
+        (``min_level=0`` includes clean rows, for heads that also score finished samples), ``t``
+        uniform in ``[t_min, t_max]`` in continuous time; ``t_in`` is the network's time input.
+        Random numbers come from ``generator`` on the CPU (times first, then ``eps`` unless given).
+        """
         b, dev = x0.shape[0], x0.device
         if self.discrete:
-            levels = torch.randint(1, self.table.T + 1, (b,), generator=generator, device="cpu")
+            levels = torch.randint(int(min_level), self.table.T + 1, (b,), generator=generator, device="cpu")
             t_in = levels.to(dev, x0.dtype)
             alpha, sigma = self.table.alpha[levels], self.table.sigma[levels]
         else:
@@ -162,7 +166,15 @@ class VPDiffusion(DiffusionModel):
         view = (b,) + (1,) * (x0.dim() - 1)
         alpha, sigma = alpha.to(dev, x0.dtype).view(view), sigma.to(dev, x0.dtype).view(view)
         eps = torch.randn(x0.shape, generator=generator, device="cpu", dtype=x0.dtype).to(dev) if noise is None else noise
-        xt = alpha * x0 + sigma * eps
+        return alpha * x0 + sigma * eps, t_in, eps
+
+    def loss(self, x0: torch.Tensor, condition: torch.Tensor | None = None, fix_mask: torch.Tensor | None = None,
+             loss_weight: torch.Tensor | None = None, noise: torch.Tensor | None = None, reduction: str = "mean",
+             generator: torch.Generator | None = None) -> torch.Tensor:
+        """Denoising score matching: regress the noise (or the data) from ``x_t = alpha x0 + sigma eps``."""
+        self.check_training_inputs(x0, fix_mask, loss_weight, noise)
+        b = x0.shape[0]
+        xt, t_in, eps = self.noised(x0, generator=generator, noise=noise)
         if fix_mask is not None:
             xt = torch.where(fix_mask.bool(), x0, xt)
         out = self.denoiser(xt, t_in, self.encode_training_condition(condition, b, None))
