@@ -1,4 +1,4 @@
-"""Offline-RL algorithms (BC, DQL, EDP, IDQL): learning on a tiny batch, candidate selection, EDP's
+"""Offline-RL algorithms (BC, DQL, EDP, IDQL, SfBC, QGPO): learning on a tiny batch, candidate selection, EDP's
 one-step action, resume-exactness and export (the 2-process DDP test is in test_offline_rl_ddp.py)."""
 
 from __future__ import annotations
@@ -15,8 +15,11 @@ from dmzoo.algos.edp import EDP
 from dmzoo.algos.export import load_export, save_export
 from dmzoo.algos.idql import IDQL, candidate_weights, select_candidates
 from dmzoo.algos.offline_rl import expectile_loss
+from dmzoo.algos.qgpo import QGPO
+from dmzoo.algos.sfbc import SfBC
 
 OBS, ACT = 4, 2
+SFBC_NET = {"emb_dim": 16, "hidden_dims": [32, 16]}  # SfBC_UNet widths of SfBC's and QGPO's behaviour models
 FAST = {"lr": 3e-3, "schedule": "constant"}  # a few dozen iterations must show learning
 TINY = {
     "bc": lambda: BC(OBS, ACT, hidden_dim=32, optimizer=FAST),
@@ -26,9 +29,14 @@ TINY = {
                        diffusion={"discrete_steps": 50}, train_sampling={"steps": 3}, ema_start=4, ema_every=1),
     "idql": lambda: IDQL(OBS, ACT, network_params={"hidden_dim": 32, "n_blocks": 1}, critic={"hidden_dim": 32}, optimizer=FAST,
                          ema_start=4),
+    "sfbc": lambda: SfBC(OBS, ACT, network_params=SFBC_NET, critic={"hidden_dim": 32}, optimizer=FAST, ema_start=4),
+    "qgpo": lambda: QGPO(OBS, ACT, network_params=SFBC_NET, critic={"hidden_dim": 32},
+                         energy={"emb_dim": 16, "hidden_dims": [32, 32]}, optimizer=FAST, ema_start=4,
+                         fake_actions={"candidates": 4, "steps": 2}, sampling={"steps": 3}),
 }
 LOSSES = {"bc": ["bc_loss"], "dql": ["critic_loss", "bc_loss"], "edp": ["critic_loss", "bc_loss"],
-          "idql": ["value_loss", "critic_loss", "bc_loss"]}
+          "idql": ["value_loss", "critic_loss", "bc_loss"], "sfbc": ["value_loss", "critic_loss", "bc_loss"],
+          "qgpo": ["critic_loss", "bc_loss"]}  # QGPO's CEP loss: see test_sfbc_qgpo.py
 
 
 class TransitionRows(torch.utils.data.Dataset):
@@ -81,7 +89,7 @@ def test_losses_improve_on_a_tiny_batch(name: str) -> None:
     for key in LOSSES[name]:
         first = sum(r[key] for r in rec.rows[:5]) / 5
         last = sum(r[key] for r in rec.rows[-5:]) / 5
-        # measured on this set: every ratio last/first is below 0.4
+        # measured on this set: every ratio last/first is below 0.4 (SfBC's and QGPO's below 0.25)
         assert last < 0.7 * first, f"{name} {key}: {first:.4f} -> {last:.4f}"
 
 

@@ -1,5 +1,7 @@
-"""SfBC and QGPO: learning on a tiny batch, candidate selection, CEP's loss, energy guidance, resume,
-export, and 2-process CPU DDP."""
+"""SfBC and QGPO: candidate selection, CEP's loss, energy guidance, option errors and 2-process CPU DDP.
+
+Learning on a tiny batch, resume, act bounds and export are parametrised over every offline-RL
+algorithm in test_offline_rl.py."""
 
 from __future__ import annotations
 
@@ -11,38 +13,11 @@ from pathlib import Path
 
 import pytest
 import torch
-from test_offline_rl import Record, fit  # the shared tiny transition set and trainer of the offline-RL tests
+from test_offline_rl import ACT, OBS, TINY  # the shared tiny configurations of the offline-RL tests
 from torch import nn
 
-from dmzoo.algos.export import load_export, save_export
 from dmzoo.algos.qgpo import QGPO, cep_loss, in_support_value
 from dmzoo.algos.sfbc import SfBC, select_by_q
-
-OBS, ACT = 4, 2
-FAST = {"lr": 3e-3, "schedule": "constant"}
-NET = {"emb_dim": 16, "hidden_dims": [32, 16]}
-TINY = {
-    "sfbc": lambda: SfBC(OBS, ACT, network_params=NET, critic={"hidden_dim": 32}, optimizer=FAST, ema_start=4),
-    "qgpo": lambda: QGPO(OBS, ACT, network_params=NET, critic={"hidden_dim": 32},
-                         energy={"emb_dim": 16, "hidden_dims": [32, 32]}, optimizer=FAST, ema_start=4,
-                         fake_actions={"candidates": 4, "steps": 2}, sampling={"steps": 3}),
-}
-LOSSES = {"sfbc": ["value_loss", "critic_loss", "bc_loss"], "qgpo": ["critic_loss", "bc_loss"]}
-
-
-@pytest.mark.parametrize("name", sorted(TINY))
-def test_losses_improve_on_a_tiny_batch(name: str) -> None:
-    torch.manual_seed(0)
-    module = TINY[name]()
-    rec = Record()
-    fit(module, 60, [rec])
-    assert int(module.updates) == 60
-    for key in LOSSES[name]:
-        first = sum(r[key] for r in rec.rows[:5]) / 5
-        last = sum(r[key] for r in rec.rows[-5:]) / 5
-        # measured on this set: every ratio last/first is below 0.25 (CEP: see the test below)
-        assert last < 0.7 * first, f"{name} {key}: {first:.4f} -> {last:.4f}"
-
 
 class _StubCritic(nn.Module):
     """A critic with known values: ``min Q(s, a) = 2 a_0`` (online and target)."""
@@ -77,25 +52,6 @@ def test_cep_training_moves_the_energy_towards_beta_q() -> None:
     entropy = -(labels * labels.log()).sum(1).mean().item()  # 0.57: CEP's minimum
     # an untrained energy is nearly flat (log 4 = 1.386); measured after 300 steps: 1.19
     assert start > 1.35 and clean_loss() < 1.3 and clean_loss() > entropy
-
-
-@pytest.mark.parametrize("name", sorted(TINY))
-def test_resume_reproduces_the_straight_run(name: str, tmp_path) -> None:
-    torch.manual_seed(0)
-    straight = TINY[name]()
-    fit(straight, 6, n=32, batch_size=32)
-    torch.manual_seed(0)
-    first = TINY[name]()
-    trainer = fit(first, 3, n=32, batch_size=32)
-    ckpt = tmp_path / "half.ckpt"
-    trainer.save_checkpoint(ckpt)
-    resumed = TINY[name]()
-    fit(resumed, 6, ckpt_path=str(ckpt), n=32, batch_size=32)
-    assert int(resumed.updates) == 6
-    a, b = straight.state_dict(), resumed.state_dict()
-    assert a.keys() == b.keys()
-    for key in a:
-        assert torch.equal(a[key], b[key]), key
 
 
 def test_select_by_q_picks_the_highest_and_samples_the_softmax() -> None:
@@ -186,20 +142,6 @@ def test_energy_guidance_raises_the_energy(solver: str) -> None:
     module.energy = _LinearEnergy(torch.tensor([1.0, -1.0]))
     e0, e1, e2 = mean_energy(0.0), mean_energy(0.5), mean_energy(2.0)
     assert e0 < e1 < e2, (e0, e1, e2)
-
-
-@pytest.mark.parametrize("name", sorted(TINY))
-def test_act_bounds_and_export_roundtrip(name: str, tmp_path) -> None:
-    module = TINY[name]().eval()
-    obs = torch.randn(3, OBS) * 5
-    opts = {"candidates": 4}
-    out = module.act(obs, generator=torch.Generator().manual_seed(1), **opts)
-    assert out.shape == (3, ACT) and out.abs().max() <= 1.0
-    save_export(module, tmp_path / "m")
-    again = load_export(tmp_path / "m")
-    assert torch.equal(out, again.act(obs, generator=torch.Generator().manual_seed(1), **opts))
-    with pytest.raises(ValueError, match="unknown sampling"):
-        module.act(obs, solverr="ddim")
 
 
 def test_bad_options_are_rejected() -> None:
